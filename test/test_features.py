@@ -62,6 +62,7 @@ def test_extractor_fixed_rate_and_averaging():
     steps = _feed(ext)
     stamps = np.array([s.stamp_s for s in steps])
     np.testing.assert_allclose(stamps, np.arange(len(steps)) * 0.01, atol=1e-12)
+    # Boundaries 0.00 .. 0.49: the setpoint is sent once, so each step waits for the state after it.
     assert len(steps) == 50 and steps[0].names == FEATURE_SETS['six_ez']
     # accel is the mean over (b - 10 ms, b] of the 1 kHz samples.
     b = stamps[20]
@@ -118,6 +119,49 @@ def test_extractor_independent_of_arrival_of_later_inputs():
     sa = a.update_state_arrays(0.011, q, [0, 0, 1], [1, 0, 0])
     sb = b.update_state_arrays(0.011, q, [0, 0, 1], [1, 0, 0])
     np.testing.assert_array_equal(sa[0].values, sb[0].values)
+
+
+def test_extractor_waits_for_held_inputs_of_the_boundary():
+    """On the boundary's own state, a step whose motor command stamped b is not in yet waits for the next state."""
+    q = _q_rpy(0.0, 0.0, 0.0)
+    ext = FeatureExtractor('six', 100.0)
+    ext.update_setpoint(0.0, [0, 0, 1], 0.0)
+    ext.update_motors(0.0, [0.1] * 4)
+    assert [s.stamp_s for s in ext.update_state_arrays(0.0, q, [0, 0, 1], [0, 0, 0])] == [0.0]
+    ext.update_setpoint(0.010, [0, 0, 1], 0.0)
+    assert ext.update_state_arrays(0.010, q, [0, 0, 1], [0, 0, 0]) == []  # motors at 0.010 still to come
+    ext.update_motors(0.010, [0.7] * 4)                                     # arrives late, still counts
+    steps = ext.update_state_arrays(0.011, q, [0, 0, 1], [5, 0, 0])
+    assert [round(s.stamp_s, 6) for s in steps] == [0.01]
+    assert steps[0].values[4] == 0.7 and steps[0].values[0] == 0.0   # the 0.011 state is not in step 0.010
+
+
+def test_extractor_emits_on_the_boundary_state():
+    """A state stamped on a boundary closes it at once; off the grid, the first state after closes it.
+
+    Both give the same values: the latest state <= b and the mean acceleration over (b - period, b]."""
+    q = _q_rpy(0.0, 0.0, 0.0)
+    on, off = FeatureExtractor('six_ez', 250.0), FeatureExtractor('six_ez', 250.0)
+    got_on, got_off = [], []
+    for i in range(1, 41):  # 1 kHz: every 4th state is on the 4 ms grid
+        t = i / 1000.0
+        a = [0.1 * i, 0.0, 0.0]
+        for ext in (on, off):
+            ext.update_setpoint(t, [0, 0, 1], 0.0)
+            ext.update_motors(t, [0.5] * 4)
+        closed = on.update_state_arrays(t, q, [0, 0, 1 - t], a)
+        got_on += [(i, s) for s in closed]
+        if i % 4 == 0:
+            assert [round(s.stamp_s, 6) for s in closed] == [round(t, 6)]  # at once, no wait for t + 1 ms
+        # The same stream shifted 0.5 ms off the grid: b closes on the first state after it.
+        closed = off.update_state_arrays(t + 0.0005, q, [0, 0, 1 - t], a)
+        got_off += [(i, s) for s in closed]
+    for (i, s), (j, s_off) in zip(got_on[1:], got_off[1:]):
+        k = round(s.stamp_s * 1000)
+        assert i == k and j == k  # the boundary state itself / the next one (k + 0.5 ms)
+        assert s.values[0] == pytest.approx(np.mean([0.1 * m for m in range(k - 3, k + 1)]))
+        assert s_off.values[0] == pytest.approx(np.mean([0.1 * m for m in range(k - 4, k)]))
+        assert s.values[6] == pytest.approx(k / 1000.0)
 
 
 def test_state_pairer():

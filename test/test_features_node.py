@@ -140,3 +140,47 @@ def test_live_node_matches_offline(flight_bag, rclpy_context, ros_env, tmp_path)
         assert not set_g(-1.0)
         assert not set_g(0.0)
         node.destroy_node()
+
+
+def test_step_closed_by_its_own_state(rclpy_context, ros_env, tmp_path):
+    """The state stamped on a boundary closes that step once setpoint and motors stamped there are in:
+    the node publishes Features b without waiting for the next state (the low-latency rule)."""
+    with ProcessGroup(tmp_path, int(ros_env['ROS_DOMAIN_ID'])) as group:
+        proc = group.start(NodeSpec('feature_node', 'feature_node', params={
+            'feature_set': 'six_ez', 'feature_rate_hz': 250.0}))
+        node = rclpy.create_node('feature_node_boundary_driver', context=rclpy_context)
+        ex = SingleThreadedExecutor(context=rclpy_context)
+        ex.add_node(node)
+        got: list[int] = []
+        node.create_subscription(Features, 'features', lambda m: got.append(
+            m.header.stamp.sec * 10**9 + m.header.stamp.nanosec), QoSProfile(
+                depth=100, reliability=ReliabilityPolicy.RELIABLE))
+        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        pubs = {t: node.create_publisher(m, t, qos) for t, m in (
+            ('setpoint', PoseStamped), ('motor_commands', MotorCommands), ('odom', Odometry),
+            ('state/accel_world', Vector3Stamped))}
+
+        def ready() -> bool:
+            ex.spin_once(timeout_sec=0.02)
+            return all(p.get_subscription_count() for p in pubs.values()) and node.count_publishers('features') > 0
+
+        assert wait_for(ready, 20.0), group.log_text('feature_node')
+        stamps = [100.0 + k * 0.004 for k in range(10)]   # on the 250 Hz grid
+        for t in stamps:
+            sp, mot, odom, acc = PoseStamped(), MotorCommands(), Odometry(), Vector3Stamped()
+            for m in (sp, mot, odom, acc):
+                _stamp(m, t)
+            sp.pose.position.z = 1.0
+            sp.pose.orientation.w = 1.0
+            mot.commands = [0.5, 0.5, 0.5, 0.5]
+            odom.pose.pose.position.z = 1.0
+            odom.pose.pose.orientation.w = 1.0
+            for topic, m in (('setpoint', sp), ('motor_commands', mot), ('odom', odom), ('state/accel_world', acc)):
+                pubs[topic].publish(m)
+            ex.spin_once(timeout_sec=0.0)
+        last_ns = int(round(stamps[-1] * 1e9))
+        assert wait_for(lambda: (ex.spin_once(timeout_sec=0.05) or True) and last_ns in got, 10.0), \
+            (got, group.log_text('feature_node'))
+        assert proc.poll() is None
+        assert got == sorted(got) and len(got) == len(stamps)
+        node.destroy_node()

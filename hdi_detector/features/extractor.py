@@ -4,8 +4,13 @@ Feature steps fall on absolute multiples of the feature period (``k / rate_hz`` 
 clock), so the values depend only on message stamps and contents, never on arrival timing: fed the same
 messages, the node and ``hdi_detector.pipeline`` produce identical steps.
 
-Rule for boundary ``b``: it is emitted when the first estimator state with a stamp strictly after ``b``
-arrives (so all inputs stamped <= b have been seen, in stamp order offline and in practice live). It uses
+Rule for boundary ``b``: it is emitted on the first estimator state stamped strictly after ``b`` (so all
+inputs stamped <= b have been seen, in stamp order offline and in practice live), or earlier, on the state
+stamped exactly ``b``, when the setpoint and motor streams have already delivered a sample stamped >= b
+(each stream is in stamp order, so nothing stamped <= b can still come). With IMU stamps on the feature
+grid (a 1 kHz IMU and a 100 or 250 Hz feature rate) and those topics at or above the feature rate, this
+saves one state period of latency (4 ms with the estimator decimated to 250 Hz) for the same values;
+offline the merge puts setpoints and motor commands before a state of the same stamp. It uses
 - the latest state stamped <= b for attitude, position (smooth, mocap-fused signals);
 - the mean of the world-frame accelerations stamped in (b - period, b] (the noisy 1 kHz IMU signal is
   box-car averaged over the step instead of point-sampled, a cheap anti-alias filter);
@@ -166,7 +171,20 @@ class FeatureExtractor:
         acc[1] += a[1]
         acc[2] += a[2]
         self._accel_n += 1
+        if ns == self._next_boundary_ns and self._held_inputs_reach(ns):
+            step = self._emit(ns)
+            if step is not None:
+                steps.append(step)
+            self._accel_sum = [0.0, 0.0, 0.0]
+            self._accel_n = 0
+            self._next_boundary_ns = ns + self.period_ns
         return steps
+
+    def _held_inputs_reach(self, b_ns: int) -> bool:
+        """True when the zero-order-held streams the features need have a sample stamped >= b_ns."""
+        if self.needs_motors and not (self._motors and self._motors[-1][0] >= b_ns):
+            return False
+        return not self.needs_setpoint or bool(self._setpoints and self._setpoints[-1][0] >= b_ns)
 
     # ---- output -------------------------------------------------------------------------------------
     def _emit(self, b_ns: int) -> FeatureStep | None:

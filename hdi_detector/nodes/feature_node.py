@@ -98,10 +98,12 @@ class FeatureNode(Node):
         self._msg.names = list(self._extractor.names)
         self._msg.feature_rate_hz = float(rate_hz)
         self._pub = self.create_publisher(Features, 'features', OUTPUT_QOS)
-        self.create_subscription(Odometry, 'odom', self._on_odom, INPUT_QOS)
-        self.create_subscription(Vector3Stamped, 'state/accel_world', self._on_accel, INPUT_QOS)
+        # Setpoint and motors first: the executor serves ready subscriptions in creation order, so inputs
+        # stamped b that arrive together with the state stamped b are in before it closes step b.
         self.create_subscription(PoseStamped, 'setpoint', self._on_setpoint, INPUT_QOS)
         self.create_subscription(MotorCommands, 'motor_commands', self._on_motors, INPUT_QOS)
+        self.create_subscription(Odometry, 'odom', self._on_odom, INPUT_QOS)
+        self.create_subscription(Vector3Stamped, 'state/accel_world', self._on_accel, INPUT_QOS)
         self._next_warning_s = -math.inf
         self._reported = 0
         self.published = 0

@@ -12,7 +12,11 @@ Publishes (relative names)
     ground_truth/interaction  hdi_detector_msgs/InteractionLabel (reliable, depth 10), truth rate
 Subscribes
     control/hold_position (std_msgs/Bool)       compliance: hold the current position while true
-    control/override (hdi_detector_msgs/ControllerOverride)  replace the z / roll / pitch controller output
+    control/override (hdi_detector_msgs/ControllerOverride)  replace the z / roll / pitch controller output;
+                              MODE_MRFT: run the MRFT relay here on each mocap sample as it arrives (z only),
+                              ended when not re-requested within 1 s or beyond mrft_max_error
+Also publishes control/override_applied (ControllerOverride, reliable depth 50): every change of the output
+    applied, stamped with the sim time from which it is in force (the identification's input record).
     gripper/state (hdi_detector_msgs/GripperState)  drop the payload when is_open goes true; hang a new one on
                               when, after a release, the gripper reports closed and carrying again (reload)
 Parameters
@@ -52,6 +56,8 @@ from hdi_detector.interactions import Interaction
 from hdi_detector.sim.config import ConfigError
 from hdi_detector.sim.scenario import load_scenario
 from hdi_detector.sim.simulator import Simulator
+from hdi_detector.sysid.mrft import MrftConfig
+from hdi_detector.sysid.vehicle_relay import VehicleRelay
 from hdi_detector_msgs.msg import ControllerOverride, GripperState, InteractionLabel, MotorCommands
 
 NODE_NAME = 'sim_node'
@@ -129,6 +135,9 @@ class SimNode(Node):
         self._pub_label = self.create_publisher(InteractionLabel, 'ground_truth/interaction', 10)
         self.create_subscription(Bool, 'control/hold_position', self._on_hold, 10)
         self.create_subscription(ControllerOverride, 'control/override', self._on_override, 10)
+        self._pub_applied = self.create_publisher(ControllerOverride, 'control/override_applied', 50)
+        self._vrelay = VehicleRelay()
+        self._vrelay_sp_z: float | None = None
         self.create_subscription(GripperState, 'gripper/state', self._on_gripper, 10)
 
         # Messages reused every step: constant fields set once.
@@ -169,10 +178,58 @@ class SimNode(Node):
             self.get_logger().info(f'hold position {"on" if msg.data else "off"} at t={self.sim.t_s:.3f} s')
 
     def _on_override(self, msg: ControllerOverride) -> None:
+        if msg.mode == ControllerOverride.MODE_MRFT:
+            self._on_mrft_request(msg)
+            return
         try:
             self.sim.set_override(int(msg.channel), bool(msg.active), float(msg.command))
         except ValueError as exc:
             self._reject('override', str(exc))
+            return
+        self._publish_applied(int(msg.channel), bool(msg.active), float(msg.command), msg.mode)
+
+    def _on_mrft_request(self, msg: ControllerOverride) -> None:
+        try:
+            if msg.channel != ControllerOverride.CHANNEL_Z:
+                raise ValueError(f'MODE_MRFT runs on channel z only, got {msg.channel}')
+            cfg = MrftConfig(h=msg.command, beta=msg.mrft_beta, noise_band=msg.mrft_noise_band,
+                             min_switch_interval_s=msg.mrft_min_switch_interval_s) if msg.active else None
+            event = self._vrelay.request(self.sim.t_s, bool(msg.active), cfg, float(msg.mrft_max_error))
+        except ValueError as exc:
+            self._reject('override', str(exc))
+            return
+        if event == 'started':
+            self._vrelay_sp_z = None
+            self.get_logger().info(f'MRFT relay on the vehicle started at t={self.sim.t_s:.3f} s ({cfg})')
+        elif event == 'stopped':
+            self._end_vehicle_relay('stopped by request')
+
+    def _vehicle_relay_step(self) -> None:
+        """After a physics step: feed the mocap samples that arrived to the relay, apply its output."""
+        sim = self.sim
+        if sim.setpoint_out is not None:
+            self._vrelay_sp_z = sim.setpoint_out[3]
+        samples = sim.mocap_out if self._vrelay_sp_z is not None else ()
+        for sample in samples or (None,):
+            out = self._vrelay.step(sim.t_s, None if sample is None else self._vrelay_sp_z - sample[3])
+            if out.ended:
+                self._end_vehicle_relay(out.reason)
+                return
+            if out.command is not None:
+                sim.set_override(ControllerOverride.CHANNEL_Z, True, out.command)
+                self._publish_applied(ControllerOverride.CHANNEL_Z, True, out.command, ControllerOverride.MODE_MRFT)
+
+    def _end_vehicle_relay(self, reason: str) -> None:
+        self._vrelay.request(self.sim.t_s, False)
+        self.sim.set_override(ControllerOverride.CHANNEL_Z, False)
+        self._publish_applied(ControllerOverride.CHANNEL_Z, False, 0.0, ControllerOverride.MODE_MRFT)
+        self.get_logger().info(f'MRFT relay on the vehicle ended at t={self.sim.t_s:.3f} s: {reason}')
+
+    def _publish_applied(self, channel: int, active: bool, command: float, mode: int) -> None:
+        m = ControllerOverride()
+        _stamp(m.header.stamp, self.sim.t_s)   # in force from the next physics step, which starts at t_s
+        m.channel, m.active, m.command, m.mode = channel, active, command, mode
+        self._pub_applied.publish(m)
 
     def _on_gripper(self, msg: GripperState) -> None:
         is_open = bool(msg.is_open)
@@ -206,9 +263,12 @@ class SimNode(Node):
         step = sim.step
         publish = self._publish_step
         try:
+            vrelay = self._vrelay
             while sim.k < target:
                 step()
                 publish()
+                if vrelay.running:
+                    self._vehicle_relay_step()
             self._clock.clock.sec, self._clock.clock.nanosec = divmod(int(round(sim.t_s * 1e9)), 1_000_000_000)
             self._pub_clock.publish(self._clock)
         except Exception:
@@ -240,15 +300,10 @@ class SimNode(Node):
         return window is not None and window[0] <= t_s < window[1]
 
     def _publish_step(self) -> None:
+        # Order within a tick: motor commands, setpoint and mocap before the IMU sample of the same stamp, so
+        # the feature node has every input stamped <= b when the IMU sample at b (via the estimator) closes
+        # feature step b (the order the offline path merges equal stamps in).
         sim = self.sim
-        t, gx, gy, gz, ax, ay, az = sim.imu_out
-        if sim.imu_out[0] == sim.motor_out[0] and not self._in(self.imu_outage_s, t):
-            imu = self._imu
-            _stamp(imu.header.stamp, t)
-            av, la = imu.angular_velocity, imu.linear_acceleration
-            av.x, av.y, av.z = gx, gy, gz
-            la.x, la.y, la.z = ax, ay, az
-            self._pub_imu.publish(imu)
         t, u1, u2, u3, u4 = sim.motor_out
         k = int(round(t * 1e9)) // self._motor_period_ns
         if k != self._motor_k:  # the first physics step of each motor publishing period
@@ -257,6 +312,8 @@ class SimNode(Node):
             _stamp(mot.header.stamp, t)
             mot.commands[0], mot.commands[1], mot.commands[2], mot.commands[3] = u1, u2, u3, u4
             self._pub_motors.publish(mot)
+        if sim.truth_out is not None:
+            self._publish_setpoint(sim.setpoint_out)
         for sample in sim.mocap_out:
             if self._in(self.mocap_outage_s, sample[0]):
                 continue
@@ -267,10 +324,26 @@ class SimNode(Node):
             pos.x, pos.y, pos.z = sample[1], sample[2], sample[3]
             q.w, q.x, q.y, q.z = sample[4], sample[5], sample[6], sample[7]   # numpy order w,x,y,z -> ROS fields
             self._pub_mocap.publish(msg)
+        t, gx, gy, gz, ax, ay, az = sim.imu_out
+        if sim.imu_out[0] == sim.motor_out[0] and not self._in(self.imu_outage_s, t):
+            imu = self._imu
+            _stamp(imu.header.stamp, t)
+            av, la = imu.angular_velocity, imu.linear_acceleration
+            av.x, av.y, av.z = gx, gy, gz
+            la.x, la.y, la.z = ax, ay, az
+            self._pub_imu.publish(imu)
         if sim.truth_out is not None:
-            self._publish_truth(sim.truth_out, sim.label_out, sim.setpoint_out)
+            self._publish_truth(sim.truth_out, sim.label_out)
 
-    def _publish_truth(self, tr: tuple, lb: tuple, sp: tuple) -> None:
+    def _publish_setpoint(self, sp: tuple) -> None:
+        spm = PoseStamped()
+        spm.header.frame_id = 'world'
+        _stamp(spm.header.stamp, sp[0])
+        spm.pose.position.x, spm.pose.position.y, spm.pose.position.z = sp[1], sp[2], sp[3]
+        spm.pose.orientation.w, spm.pose.orientation.z = math.cos(sp[4] / 2.0), math.sin(sp[4] / 2.0)
+        self._pub_setpoint.publish(spm)
+
+    def _publish_truth(self, tr: tuple, lb: tuple) -> None:
         t, px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = tr
         odom = Odometry()
         odom.header.frame_id = 'world'
@@ -299,12 +372,6 @@ class SimNode(Node):
         lab.wind_mps.x, lab.wind_mps.y, lab.wind_mps.z = lb[8], lb[9], lb[10]
         lab.payload_attached = bool(lb[11])
         self._pub_label.publish(lab)
-        spm = PoseStamped()
-        spm.header.frame_id = 'world'
-        _stamp(spm.header.stamp, sp[0])
-        spm.pose.position.x, spm.pose.position.y, spm.pose.position.z = sp[1], sp[2], sp[3]
-        spm.pose.orientation.w, spm.pose.orientation.z = math.cos(sp[4] / 2.0), math.sin(sp[4] / 2.0)
-        self._pub_setpoint.publish(spm)
 
 
 def main(args: list[str] | None = None) -> int:

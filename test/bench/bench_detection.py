@@ -17,9 +17,9 @@ End to end: a publisher process sends imu/data_raw at 1 kHz and mocap/pose, setp
 250 Hz (hover with noise, stamps on an exact 1 ms grid, the 250 Hz topics before the IMU message of the same
 tick); estimator_node, feature_node (250 Hz) and detector_node run as separate processes; this process
 subscribes to `detection` (and `features`, for the split) and records CLOCK_MONOTONIC at receipt. The
-feature extractor closes the step at boundary b when the first state stamped strictly after b arrives, so
-a Detection stamped b is triggered by the IMU message stamped b + 1 ms: latency = receipt of the Detection
-- publish time of that IMU message. CLOCK_MONOTONIC is system wide, so the processes' clocks agree.
+feature extractor closes the step at boundary b on the first state stamped at or after b, here the state
+of the IMU message stamped b itself (the grid is exact): latency = receipt of the Detection stamped b -
+publish time of the IMU message stamped b. CLOCK_MONOTONIC is system wide, so the processes' clocks agree.
 """
 from __future__ import annotations
 
@@ -374,9 +374,9 @@ def bench_e2e(mode: str, duration_s: float, warmup_s: float, artifact_path: str 
         for stamp_ns, rx_ns in rx:
             if stamp_ns < t_first:
                 continue
-            # e2e: triggered by the first IMU message stamped strictly after the step's boundary;
-            # features mode: by the Features message with that stamp.
-            i = bisect.bisect_right(stamp_list, stamp_ns) if trigger_after else bisect.bisect_left(stamp_list, stamp_ns)
+            # e2e: triggered by the first IMU message stamped at or after the step's boundary (on the grid:
+            # the one stamped b); features mode: by the Features message with that stamp.
+            i = bisect.bisect_left(stamp_list, stamp_ns)
             if i < len(stamp_list) and (trigger_after or stamp_list[i] == stamp_ns):
                 lat.append(rx_ns - pub_times[i])
         return np.asarray(lat)
