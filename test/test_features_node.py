@@ -142,12 +142,14 @@ def test_live_node_matches_offline(flight_bag, rclpy_context, ros_env, tmp_path)
         node.destroy_node()
 
 
-def test_step_closed_by_its_own_state(rclpy_context, ros_env, tmp_path):
+@pytest.mark.parametrize('io_loop', ['waitset', 'executor'])
+def test_step_closed_by_its_own_state(rclpy_context, ros_env, tmp_path, io_loop):
     """The state stamped on a boundary closes that step once setpoint and motors stamped there are in:
-    the node publishes Features b without waiting for the next state (the low-latency rule)."""
+    the node publishes Features b without waiting for the next state (the low-latency rule), in both
+    receive loops."""
     with ProcessGroup(tmp_path, int(ros_env['ROS_DOMAIN_ID'])) as group:
         proc = group.start(NodeSpec('feature_node', 'feature_node', params={
-            'feature_set': 'six_ez', 'feature_rate_hz': 250.0}))
+            'feature_set': 'six_ez', 'feature_rate_hz': 250.0, 'io_loop': io_loop}))
         node = rclpy.create_node('feature_node_boundary_driver', context=rclpy_context)
         ex = SingleThreadedExecutor(context=rclpy_context)
         ex.add_node(node)
@@ -165,6 +167,9 @@ def test_step_closed_by_its_own_state(rclpy_context, ros_env, tmp_path):
             return all(p.get_subscription_count() for p in pubs.values()) and node.count_publishers('features') > 0
 
         assert wait_for(ready, 20.0), group.log_text('feature_node')
+        end = time.monotonic() + 0.5  # let discovery finish both ways before the first sample
+        while time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.02)
         stamps = [100.0 + k * 0.004 for k in range(10)]   # on the 250 Hz grid
         for t in stamps:
             sp, mot, odom, acc = PoseStamped(), MotorCommands(), Odometry(), Vector3Stamped()

@@ -7,7 +7,8 @@ Topics
 Parameters
     model_path (string, '' = the model shipped in the package), confirmation_steps (int, the paper's n;
     0 = the artifact's n, else 0.1 s of steps at its rate), max_gap_s (float), backend (string,
-    'auto' | 'numpy' | 'torch'). The feature set and rate come from the artifact.
+    'auto' | 'numpy' | 'torch'), io_loop ('waitset' | 'executor', see hdi_detector.nodes.sensor_loop).
+    The feature set and rate come from the artifact.
 
 It refuses to run (non-zero exit, clear error) when the artifact is missing or corrupt, or when the first
 Features message's names, set or rate do not match the artifact; later mismatching messages are counted
@@ -34,6 +35,7 @@ from rclpy.qos import qos_profile_sensor_data  # noqa: E402
 from hdi_detector.detection.streaming import (DetectorConfigError, StreamingDetector,  # noqa: E402
                                               default_confirmation_steps)
 from hdi_detector.learning.artifact import ArtifactError, load_artifact  # noqa: E402
+from hdi_detector.nodes.sensor_loop import declare_io_loop, drain, spin_sensor_loop  # noqa: E402
 from hdi_detector_msgs.msg import Detection, Features  # noqa: E402
 
 NODE_NAME = 'detector_node'
@@ -97,6 +99,16 @@ class DetectorNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._pub = self.create_publisher(Detection, 'detection', 10)
         self._sub = self.create_subscription(Features, 'features', self._on_features, qos_profile_sensor_data)
+        self.io_loop = declare_io_loop(self)
+
+    def drain(self) -> None:
+        """Handle every Features message that has arrived (the wait-set loop's drain)."""
+        drain(self._sub, 1000)
+
+    @property
+    def stream_subscriptions(self) -> tuple:
+        """The features subscription (what the wait-set loop waits on)."""
+        return (self._sub,)
 
     def _on_set_parameters(self, params: list) -> SetParametersResult:
         """confirmation_steps and max_gap_s may change at run time (a new n restarts the count)."""
@@ -153,10 +165,13 @@ def main(args: list[str] | None = None) -> int:
     try:
         try:
             node = DetectorNode()
-        except (ArtifactError, DetectorConfigError, InvalidParameterValueException) as exc:
+        except (ArtifactError, DetectorConfigError, InvalidParameterValueException, ValueError) as exc:
             rclpy.logging.get_logger(NODE_NAME).fatal(f'cannot start: {exc}')
             return EXIT_BAD_ARTIFACT
-        rclpy.spin(node)
+        if node.io_loop == 'waitset':
+            spin_sensor_loop(node, node.stream_subscriptions, node.drain)
+        else:
+            rclpy.spin(node)
     except StreamMismatchError as exc:
         rclpy.logging.get_logger(NODE_NAME).fatal(f'refusing to run: {exc}')
         return EXIT_STREAM_MISMATCH

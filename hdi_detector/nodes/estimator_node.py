@@ -3,12 +3,14 @@
 Subscribes (qos_profile_sensor_data's best effort + volatile, queue depth 200):
   imu/data_raw  sensor_msgs/Imu          body FLU, REP-145, ~1 kHz; dt from header.stamp
   mocap/pose    geometry_msgs/PoseStamped world ENU, ~250 Hz
-Publishes (qos_profile_sensor_data, one message each per accepted IMU sample, all with the IMU sample's stamp):
-  imu/data           sensor_msgs/Imu            the raw sample + orientation (imu_filter_madgwick convention)
+Publishes (qos_profile_sensor_data, one message each per accepted IMU sample, or for odom and accel one per
+state_rate_hz period when that is set, all with the IMU sample's stamp):
+  imu/data           sensor_msgs/Imu            the raw sample + orientation (imu_filter_madgwick convention);
+                                                only while it has a subscriber (checked every 64 samples)
   odom               nav_msgs/Odometry          world -> base_link pose, body-frame twist, covariances
   state/accel_world  geometry_msgs/Vector3Stamped linear acceleration, world ENU, gravity removed [m/s^2]
 Parameters: one per EstimatorParams field (same name, range and description), plus world_frame_id,
-base_frame_id and log_throttle_s. Parameter changes apply at once without resetting the state.
+base_frame_id, log_throttle_s, state_rate_hz and io_loop (hdi_detector.nodes.sensor_loop). Parameter changes apply at once without resetting the state.
 
 Covariances (row-major 6x6, [x, y, z, rot x, rot y, rot z]): position and linear velocity from the position Kalman
 filter (isotropic, so identical in world and body frames); roll/pitch from EstimatorParams.tilt_sigma_rad (Madgwick
@@ -31,24 +33,15 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, qos_profile_sensor_data
-from rclpy.subscription import Subscription
 from sensor_msgs.msg import Imu
 
 from hdi_detector.estimation import Estimator, EstimatorParams
 from hdi_detector.estimation.decimation import StateDecimator
+from hdi_detector.nodes.sensor_loop import declare_io_loop, spin_sensor_loop, take
 
 
 SENSOR_QUEUE_DEPTH = 200
 DRAIN_LIMIT = 200
-SERVICE_PERIOD_S = 0.05       # executor turns for the parameter services in the 'waitset' loop
-WAIT_TIMEOUT_NS = 20_000_000  # the 'waitset' loop re-checks shutdown at least this often
-
-
-def _take(sub: Subscription):
-    """The next queued message of ``sub``, or None (what the executor does before calling back)."""
-    with sub.handle:
-        got = sub.handle.take_message(sub.msg_type, sub.raw)
-    return None if got is None else got[0]
 
 
 def _stamp_ns(msg) -> int:
@@ -88,12 +81,7 @@ class EstimatorNode(Node):
         self.declare_parameter('log_throttle_s', 2.0, ParameterDescriptor(
             description='Minimum interval between two rejection warnings [s] (wall time)',
             floating_point_range=[FloatingPointRange(from_value=0.0, to_value=3600.0)]))
-        self.io_loop = str(self.declare_parameter('io_loop', 'waitset', ParameterDescriptor(
-            description=("How samples are received: 'waitset' (a wait set on the two sensor subscriptions, the "
-                         "executor serviced every 50 ms for the parameter services; about half the CPU) or "
-                         "'executor' (plain rclpy.spin)"), read_only=True)).value)
-        if self.io_loop not in ('waitset', 'executor'):
-            raise ValueError(f"io_loop must be 'waitset' or 'executor', got {self.io_loop!r}")
+        self.io_loop = declare_io_loop(self)
         state_rate_hz = float(self.declare_parameter('state_rate_hz', 0.0, ParameterDescriptor(
             description=('Publish odom and state/accel_world at this rate (the first sample at or after each '
                          'k / rate grid point, with the mean world acceleration since the last one), 0 = every IMU '
@@ -131,6 +119,7 @@ class EstimatorNode(Node):
         self._mocap_frame_warned = False
         self._next_log_s: dict[str, float] = {}
         self.imu_samples_in = 0
+        self._imu_listened = True
         self._events_logged = 0
         self.mocap_fixes_in = 0
         self.get_logger().info(f'estimating {world} -> {base} (beta {self._estimator.params.beta:g}, mocap timeout '
@@ -176,8 +165,8 @@ class EstimatorNode(Node):
         fix = None
         for _ in range(DRAIN_LIMIT):
             if fix is None:
-                fix = _take(self._mocap_sub)
-            sample = _take(self._imu_sub)
+                fix = take(self._mocap_sub)
+            sample = take(self._imu_sub)
             if sample is None:
                 if fix is None:
                     return
@@ -210,12 +199,17 @@ class EstimatorNode(Node):
         yaw_var = est.yaw_variance_rad2(out.mocap_age_s)
 
         # imu/data: the raw message itself, with the orientation filled in (imu_filter_madgwick does the same).
-        o = msg.orientation
-        o.w, o.x, o.y, o.z = qw, qx, qy, qz
-        oc = msg.orientation_covariance
-        oc[0] = oc[4] = tilt_var
-        oc[8] = yaw_var
-        self._pub_imu.publish(msg)
+        # Only while someone listens (checked every 64 samples): serialising a 1 kHz Imu nobody reads costs the
+        # detection chain CPU, and on a small computer CPU time is latency.
+        if self.imu_samples_in & 63 == 1:
+            self._imu_listened = self._pub_imu.get_subscription_count() > 0
+        if self._imu_listened:
+            o = msg.orientation
+            o.w, o.x, o.y, o.z = qw, qx, qy, qz
+            oc = msg.orientation_covariance
+            oc[0] = oc[4] = tilt_var
+            oc[8] = yaw_var
+            self._pub_imu.publish(msg)
         if not math.isfinite(out.mocap_age_s):
             # No mocap fix yet: the position is unknown, and a zero position would read downstream as a
             # metre-sized z error (a phantom pull). Attitude (imu/data) is valid from the first sample.
@@ -298,40 +292,6 @@ class EstimatorNode(Node):
         return self._estimator
 
 
-def spin_sensor_loop(node: EstimatorNode, service_period_s: float = SERVICE_PERIOD_S) -> None:
-    """Serve ``node`` until its context shuts down: wait on the two sensor subscriptions only, drain them, and give
-    the executor (parameter services, anything else) one turn every ``service_period_s``.
-
-    Why: a SingleThreadedExecutor turn costs about as much CPU as the rest of the node's work per sample together
-    (it rebuilds its wait set over every entity each time); waiting on just the two subscriptions costs a fraction
-    (test/bench/bench_estimation.py compares both). Uses rclpy's implementation-level WaitSet, the one rclpy's own
-    ``wait_for_message`` uses. Single-threaded: the executor's turns and this loop never run concurrently.
-    """
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-
-    context = node.context
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    wait_set = _rclpy.WaitSet(2, 0, 0, 0, 0, 0, context.handle)
-    subs = (node._imu_sub, node._mocap_sub)
-    next_service = 0.0
-    try:
-        while context.ok():
-            wait_set.clear_entities()
-            for sub in subs:
-                wait_set.add_subscription(sub.handle)
-            wait_set.wait(WAIT_TIMEOUT_NS)  # returns on data or after the timeout (shutdown checks)
-            node._drain()
-            now = time.monotonic()
-            if now >= next_service:
-                next_service = now + service_period_s
-                executor.spin_once(timeout_sec=0.0)
-    finally:
-        executor.remove_node(node)
-        executor.shutdown()
-
-
 def main(args: list[str] | None = None) -> None:
     """Run the node until Ctrl-C."""
     rclpy.init(args=args if args is not None else sys.argv)
@@ -341,7 +301,7 @@ def main(args: list[str] | None = None) -> None:
         # rclpy's experimental EventsExecutor (Jazzy) was tried and rejected: it delivered nothing to this node and
         # ignored SIGINT.
         if node.io_loop == 'waitset':
-            spin_sensor_loop(node)
+            spin_sensor_loop(node, (node._imu_sub, node._mocap_sub), node._drain)
         else:
             rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -20,6 +20,7 @@ Parameters:
     (sysid_node sets it through /feature_node/set_parameters); a value <= 0 or non-finite is refused.
   max_state_age_s, max_motor_age_s (double): steps without fresh enough inputs are skipped and counted.
   log_throttle_s (double): minimum interval between two rejection warnings (wall time).
+  io_loop (string, 'waitset' | 'executor'): how the inputs are received (hdi_detector.nodes.sensor_loop).
 """
 from __future__ import annotations
 
@@ -38,11 +39,13 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_
 from hdi_detector.features.definitions import FEATURE_SETS
 from hdi_detector.features.extractor import FeatureExtractor, FeatureStep
 from hdi_detector.features.state_pairing import StatePairer
+from hdi_detector.nodes.sensor_loop import declare_io_loop, drain, spin_sensor_loop
 from hdi_detector_msgs.msg import Features, MotorCommands
 
 INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200, reliability=ReliabilityPolicy.BEST_EFFORT,
                        durability=qos_profile_sensor_data.durability)
 OUTPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50, reliability=ReliabilityPolicy.RELIABLE)
+DRAIN_LIMIT = 200
 
 
 def _double(description: str, lo: float, hi: float) -> ParameterDescriptor:
@@ -98,12 +101,14 @@ class FeatureNode(Node):
         self._msg.names = list(self._extractor.names)
         self._msg.feature_rate_hz = float(rate_hz)
         self._pub = self.create_publisher(Features, 'features', OUTPUT_QOS)
-        # Setpoint and motors first: the executor serves ready subscriptions in creation order, so inputs
-        # stamped b that arrive together with the state stamped b are in before it closes step b.
-        self.create_subscription(PoseStamped, 'setpoint', self._on_setpoint, INPUT_QOS)
-        self.create_subscription(MotorCommands, 'motor_commands', self._on_motors, INPUT_QOS)
-        self.create_subscription(Odometry, 'odom', self._on_odom, INPUT_QOS)
-        self.create_subscription(Vector3Stamped, 'state/accel_world', self._on_accel, INPUT_QOS)
+        # Setpoint and motors first: the executor serves ready subscriptions in creation order (and _drain
+        # takes them first), so inputs stamped b that arrive with the state stamped b are in before it closes
+        # step b.
+        self._held_subs = (self.create_subscription(PoseStamped, 'setpoint', self._on_setpoint, INPUT_QOS),
+                           self.create_subscription(MotorCommands, 'motor_commands', self._on_motors, INPUT_QOS))
+        self._state_subs = (self.create_subscription(Odometry, 'odom', self._on_odom, INPUT_QOS),
+                            self.create_subscription(Vector3Stamped, 'state/accel_world', self._on_accel, INPUT_QOS))
+        self.io_loop = declare_io_loop(self)
         self._next_warning_s = -math.inf
         self._reported = 0
         self.published = 0
@@ -151,6 +156,22 @@ class FeatureNode(Node):
         if not self._extractor.update_motors(_stamp_s(msg.header), list(msg.commands)):
             self._warn()
 
+    @property
+    def stream_subscriptions(self) -> tuple:
+        """The four input subscriptions (what the wait-set loop waits on)."""
+        return self._held_subs + self._state_subs
+
+    def drain(self) -> None:
+        """Handle what has arrived, setpoints and motor commands before each pair of state messages."""
+        for _ in range(DRAIN_LIMIT):
+            got = 0
+            for sub in self._held_subs:
+                got += drain(sub, DRAIN_LIMIT)
+            for sub in self._state_subs:
+                got += drain(sub, 1)
+            if not got:
+                return
+
     def _state(self, states) -> None:
         for state in states:
             for step in self._extractor.update_state(state):
@@ -183,7 +204,10 @@ def main(args: list[str] | None = None) -> None:
     node = None
     try:
         node = FeatureNode()
-        rclpy.spin(node)
+        if node.io_loop == 'waitset':
+            spin_sensor_loop(node, node.stream_subscriptions, node.drain)
+        else:
+            rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:  # a bad artifact / parameter: say so plainly, exit non-zero
