@@ -1,10 +1,14 @@
 """sysid_node over real DDS (loopback): refusal, a full MRFT run against a linear plant peer, G set on a feature node.
 
 The plant peer (eq 11 with the Table 2 qdrone parameters) runs in this process and publishes /clock,
-mocap/pose, odom and setpoint; sysid_node runs as its own process with use_sim_time. During a run the
-peer steps in lock-step with the relay (one 4 ms step per ControllerOverride it receives, or after
-50 ms of wall time without one), so the loop does not depend on the machine's load. The full
-simulator over DDS is exercised by the system tests once sim_node exists.
+mocap/pose, odom and setpoint, and echoes what it applies on control/override_applied; sysid_node runs
+as its own process with use_sim_time. Two ways to close the relay:
+- on the vehicle (the default, ControllerOverride MODE_MRFT): the peer runs the relay itself on each
+  sample (VehicleRelay, as sim_node does) and free-runs;
+- on the node (relay_on_vehicle false): the peer steps in lock-step with the relay (one 4 ms step per
+  ControllerOverride it receives, or after 50 ms of wall time without one), so the loop does not
+  depend on the machine's load.
+The full simulator over DDS is exercised by the system tests.
 """
 from __future__ import annotations
 
@@ -20,7 +24,10 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profi
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
-from hdi_detector.sysid import PlantParams, PlatformParams, normalising_factor_g
+import pytest
+
+from hdi_detector.sysid import MrftConfig, PlantParams, PlatformParams, normalising_factor_g
+from hdi_detector.sysid.vehicle_relay import VehicleRelay
 from hdi_detector.sysid.plant_model import LinearPlantBank
 from hdi_detector.system.processes import NodeSpec, ProcessGroup, wait_for
 from hdi_detector_msgs.msg import ControllerOverride, MotorCommands, SystemIdentification
@@ -52,13 +59,30 @@ class PlantPeer:
         self.motor_pub = node.create_publisher(MotorCommands, 'motor_commands', qos_profile_sensor_data)
         node.create_subscription(ControllerOverride, 'control/override', self.on_override,
                                  QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
+        self.applied_pub = node.create_publisher(ControllerOverride, 'control/override_applied', 50)
+        self.vrelay = VehicleRelay()
+        self.y_meas = 0.0
         self.running = False
         node.create_timer(0.002, self.on_timer)
 
+    def echo(self) -> None:
+        m = ControllerOverride()
+        m.header.stamp.sec, m.header.stamp.nanosec = divmod(int(round(self.t_s * 1e9)), 10**9)
+        m.active, m.command = self.active, self.command
+        self.applied_pub.publish(m)
+
     def on_override(self, m: ControllerOverride) -> None:
         self.overrides.append(m)
+        if m.mode == ControllerOverride.MODE_MRFT:
+            cfg = MrftConfig(h=m.command, beta=m.mrft_beta, noise_band=m.mrft_noise_band,
+                             min_switch_interval_s=m.mrft_min_switch_interval_s) if m.active else None
+            if self.vrelay.request(self.t_s, m.active, cfg, m.mrft_max_error) == 'stopped':
+                self.active, self.command = False, 0.0
+                self.echo()
+            return
         self.active = m.active
         self.command = m.command if m.active else 0.0
+        self.echo()
         if self.awaiting:
             self.awaiting = False
             self.step()
@@ -102,14 +126,21 @@ class PlantPeer:
         p.pose.position.z = ALT + y + float(self.rng.normal(0.0, 3e-4))
         p.pose.orientation.w = 1.0
         self.mocap_pub.publish(p)
+        if self.vrelay.running:
+            out = self.vrelay.step(self.t_s, ALT - p.pose.position.z)
+            if out.ended or out.command is not None:
+                self.active, self.command = not out.ended, 0.0 if out.ended else out.command
+                self.echo()
+            return
         self.awaiting = self.active
         self.last_pub_wall = time.monotonic()
 
 
-def test_sysid_node_run_over_dds(rclpy_context, ros_env, tmp_path):
+@pytest.mark.parametrize('on_vehicle', [True, False], ids=['relay_on_vehicle', 'relay_on_node'])
+def test_sysid_node_run_over_dds(rclpy_context, ros_env, tmp_path, on_vehicle):
     with ProcessGroup(tmp_path, int(ros_env['ROS_DOMAIN_ID'])) as group:
         proc = group.start(NodeSpec('sysid_node', 'sysid_node', params={
-            'use_sim_time': True, 'h': 5.0, 'beta': -0.5, 'max_duration_s': 6.0, 'max_excursion_m': 0.2,
+            'use_sim_time': True, 'relay_on_vehicle': on_vehicle, 'h': 5.0, 'beta': -0.5, 'max_duration_s': 6.0, 'max_excursion_m': 0.2,
             'measurement': 'mocap', 'trained_k_eq': TRAINED.k_eq, 'trained_kp': TRAINED.kp,
             'trained_kd': TRAINED.kd, 'trained_t_s': TRAINED.t_s, 'platform_kp': 40.0, 'platform_kd': 18.0,
             'trained_hover_motor': 0.5507}))
@@ -160,6 +191,13 @@ def test_sysid_node_run_over_dds(rclpy_context, ros_env, tmp_path):
         assert any(m.active for m in peer.overrides)
         assert not peer.overrides[-1].active
         assert all(m.channel == ControllerOverride.CHANNEL_Z for m in peer.overrides)
+        mode = ControllerOverride.MODE_MRFT if on_vehicle else ControllerOverride.MODE_COMMAND
+        assert all(m.mode == mode for m in peer.overrides)
+        assert f'relay on the {"vehicle" if on_vehicle else "node"}' in res.message
+        if on_vehicle:   # the peer ran the relay and the run was identified from its reports
+            assert peer.vrelay.runs_started == 1 and not peer.vrelay.running
+        else:
+            assert 'loop delay' in res.message
         assert spin_until(lambda: abs(feature.get_parameter('normalisation_g').value - res.normalisation_g) < 1e-12,
                           5.0), group.log_text('sysid_node')
         assert proc.poll() is None, group.log_text('sysid_node')

@@ -5,21 +5,26 @@ Service
     the vehicle hovers (fresh odom, speed and z error within limits) and no run is in progress. The
     reply comes at once; the result is published when the run ends.
 Topics
-    odom (nav_msgs/Odometry, subscribed, sensor QoS): hover check, and the z measurement when
+    odom (nav_msgs/Odometry, subscribed best effort depth 100): hover check, and the z measurement when
         measurement = 'odom'
-    mocap/pose (geometry_msgs/PoseStamped, subscribed, sensor QoS): the z measurement when
+    mocap/pose (geometry_msgs/PoseStamped, subscribed best effort depth 100): the z measurement when
         measurement = 'mocap'
     setpoint (geometry_msgs/PoseStamped, subscribed, sensor QoS): z setpoint
     motor_commands (hdi_detector_msgs/MotorCommands, subscribed, sensor QoS): the hover motor level
         (mean command over the last second before a run), reported in the result's message with the
         motor-feature scale trained_hover_motor / level (see hdi_detector/sysid/hover_level.py)
-    control/override (hdi_detector_msgs/ControllerOverride, published reliable depth 10): channel Z,
-        active true with the relay command at every measurement during a run; active false (several
-        times) when the run ends or aborts, which hands z back to the altitude controller
+    control/override (hdi_detector_msgs/ControllerOverride, published reliable depth 10): channel Z.
+        relay_on_vehicle (default): MODE_MRFT, the request that the vehicle run the relay itself (h, beta,
+        noise band, minimum switch interval, max error = max_excursion_m), re-sent during a run every
+        50 ms of measurement time and on the 20 ms timer. Otherwise MODE_COMMAND with the node's relay command at every measurement (the DDS round
+        trip is then inside the loop: it only converges on a fast, unloaded link). Active false
+        (several times) when the run ends or aborts, which hands z back to the altitude controller
+    control/override_applied (hdi_detector_msgs/ControllerOverride, subscribed reliable depth 50): the
+        vehicle's report of the output it applied and from when: the identification's input record
     sysid/result (hdi_detector_msgs/SystemIdentification, published reliable depth 10, transient local)
 Parameters (all with descriptors and ranges)
     h (relay amplitude, z command units), beta, noise_band_m, min_switch_interval_s, max_duration_s,
-    max_excursion_m, measurement_timeout_s, hover_max_speed_mps, hover_max_z_error_m, measurement,
+    max_excursion_m, measurement_timeout_s, hover_max_speed_mps, hover_max_z_error_m, hover_max_age_s, measurement,
     dnn_model_path ('' = shipped), detector_model_path ('' = hdi_detector/models/default.pt: its
     platform_params give P_T), trained_k_eq / trained_kp / trained_kd / trained_t_s (> 0 override the
     artifact), platform_kp / platform_kd (the gains this vehicle flies; 0 = the MRFT-tuned gains),
@@ -38,6 +43,7 @@ from typing import Any
 
 os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 
+import numpy as np  # noqa: E402
 import rclpy  # noqa: E402
 from geometry_msgs.msg import PoseStamped  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
@@ -58,6 +64,12 @@ from hdi_detector_msgs.msg import ControllerOverride, MotorCommands, SystemIdent
 NODE_NAME = 'sysid_node'
 RELEASE_REPEATS = 3
 COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+# The measurement stream: best effort like qos_profile_sensor_data, but deep enough (0.4 s of 250 Hz mocap) that
+# a node running late on a loaded computer catches up instead of losing samples from the record.
+MEASUREMENT_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
+# How often the MODE_MRFT request is re-sent, in measurement time as well as on the timer (a node whose clock
+# lags still keeps the vehicle's relay alive while it processes measurements).
+REQUEST_PERIOD_S = 0.05
 RESULT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
@@ -107,12 +119,20 @@ class SysidNode(Node):
             max_duration_s=dp('max_duration_s', 10.0, _float_desc('relay run duration [s]', 1.0, 60.0)).value,
             max_excursion_m=dp('max_excursion_m', 0.25, _float_desc('|z error| that aborts the run [m]',
                                                                      0.01, 2.0)).value,
-            measurement_timeout_s=dp('measurement_timeout_s', 0.1, _float_desc(
-                'a gap in the z measurement longer than this aborts [s]', 0.005, 5.0)).value,
+            measurement_timeout_s=dp('measurement_timeout_s', 0.5, _float_desc(
+                'a gap in the z measurement longer than this aborts [s] (the vehicle also ends its own relay '
+                'beyond max_excursion_m or 1 s without a request)', 0.005, 5.0)).value,
             hover_max_speed_mps=dp('hover_max_speed_mps', 0.2, _float_desc(
                 'start condition: speed below this [m/s]', 0.001, 5.0)).value,
             hover_max_z_error_m=dp('hover_max_z_error_m', 0.1, _float_desc(
-                'start condition: |z setpoint - z| below this [m]', 0.001, 5.0)).value)
+                'start condition: |z setpoint - z| below this [m]', 0.001, 5.0)).value,
+            hover_max_age_s=dp('hover_max_age_s', 0.5, _float_desc(
+                'start condition: the last odom is at most this old on the node clock [s] (a loaded onboard '
+                'computer runs the estimator a few hundred ms behind)', 0.001, 5.0)).value)
+        self._on_vehicle = dp('relay_on_vehicle', True, ParameterDescriptor(
+            description='run the MRFT relay on the vehicle (ControllerOverride MODE_MRFT, transport delay out '
+                        'of the loop); false: run it here and send each command (MODE_COMMAND)',
+            type=ParameterType.PARAMETER_BOOL)).value
         self._measurement = dp('measurement', 'mocap', _str_desc(
             "z measurement for the relay: 'mocap' (mocap/pose) or 'odom'")).value
         if self._measurement not in ('mocap', 'odom'):
@@ -141,7 +161,8 @@ class SysidNode(Node):
         if self._trained is None:
             self.get_logger().warn('no trained platform parameters (artifact platform_params or trained_*): '
                                    'G will not be computed')
-        self._session = SysidSession(MrftConfig(h=h, beta=beta, noise_band=band, min_switch_interval_s=msi), limits)
+        self._session = SysidSession(MrftConfig(h=h, beta=beta, noise_band=band, min_switch_interval_s=msi), limits,
+                                     relay_on_vehicle=self._on_vehicle)
         self._lock = threading.Lock()
         self._model = None
         self._worker = ThreadPoolExecutor(max_workers=1)
@@ -151,14 +172,18 @@ class SysidNode(Node):
         self._sp_z: float | None = None
         self._ov_pub = self.create_publisher(ControllerOverride, 'control/override', COMMAND_QOS)
         self._res_pub = self.create_publisher(SystemIdentification, 'sysid/result', RESULT_QOS)
-        self.create_subscription(Odometry, 'odom', self._on_odom, qos_profile_sensor_data)
-        self.create_subscription(PoseStamped, 'mocap/pose', self._on_mocap, qos_profile_sensor_data)
+        self.create_subscription(Odometry, 'odom', self._on_odom, MEASUREMENT_QOS)
+        self.create_subscription(PoseStamped, 'mocap/pose', self._on_mocap, MEASUREMENT_QOS)
         self.create_subscription(PoseStamped, 'setpoint', self._on_setpoint, qos_profile_sensor_data)
-        self.create_subscription(MotorCommands, 'motor_commands', self._on_motors, qos_profile_sensor_data)
+        self._motor_sub = None
+        self._idle_subscriptions(True)
+        self.create_subscription(ControllerOverride, 'control/override_applied', self._on_applied,
+                                 QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
         self.create_service(Trigger, 'sysid/start', self._on_start)
         self._param_client = self.create_client(SetParameters, feature_node.rstrip('/') + '/set_parameters')
         self.create_timer(0.02, self._on_timer)
         self.results_published = 0
+        self._last_request_stamp_s = -math.inf
         self.get_logger().info(f'sysid ready: h {h:g}, beta {beta:g}, {limits.max_duration_s:g} s, '
                                f'excursion {limits.max_excursion_m:g} m, z from {self._measurement}')
 
@@ -171,6 +196,16 @@ class SysidNode(Node):
         return self.get_clock().now().nanoseconds * 1e-9
 
     # ------------------------------------------------------------------ callbacks
+    def _idle_subscriptions(self, on: bool) -> None:
+        """motor_commands (hover level) is only needed between runs: dropped during one, it leaves a loaded
+        onboard computer the CPU for the measurement stream."""
+        if on and self._motor_sub is None:
+            self._motor_sub = self.create_subscription(MotorCommands, 'motor_commands', self._on_motors,
+                                                       qos_profile_sensor_data)
+        elif not on and self._motor_sub is not None:
+            self.destroy_subscription(self._motor_sub)
+            self._motor_sub = None
+
     def _on_setpoint(self, msg: PoseStamped) -> None:
         self._sp_z = float(msg.pose.position.z)
 
@@ -189,12 +224,23 @@ class SysidNode(Node):
         if self._measurement == 'mocap':
             self._measure(_stamp_s(msg.header), float(msg.pose.position.z))
 
+    def _on_applied(self, msg: ControllerOverride) -> None:
+        if msg.channel != ControllerOverride.CHANNEL_Z:
+            return
+        with self._lock:
+            out = self._session.applied(_stamp_s(msg.header), bool(msg.active), float(msg.command))
+        if out is not None:
+            self._apply(out)
+
     def _measure(self, stamp_s: float, z_m: float) -> None:
         with self._lock:
             if not self._session.running or self._sp_z is None:
                 return
             out = self._session.update(stamp_s, self._sp_z - z_m, self._now_s())
-        self._apply(out)
+        self._apply(out, stamp_s)
+        if self._on_vehicle and out.active and stamp_s - self._last_request_stamp_s >= REQUEST_PERIOD_S:
+            self._last_request_stamp_s = stamp_s
+            self._publish_override(True, self._session.relay_config.h)
 
     def _on_start(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
         with self._lock:
@@ -215,6 +261,9 @@ class SysidNode(Node):
                 return resp
             self._hover_at_start = self._hover.level
             self._session.start(now)
+        self._idle_subscriptions(False)
+        if self._on_vehicle:
+            self._publish_override(True, self._session.relay_config.h)
         resp.success, resp.message = True, (f'MRFT started: {self._session.limits.max_duration_s:g} s, '
                                             'result on sysid/result')
         self.get_logger().info(resp.message)
@@ -225,6 +274,8 @@ class SysidNode(Node):
             out = self._session.tick(self._now_s())
         if out is not None:
             self._apply(out)
+        elif self._on_vehicle and self._session.running:
+            self._publish_override(True, self._session.relay_config.h)   # keeps the vehicle's relay alive
         if self._release_left > 0:
             self._publish_override(False, 0.0)
             self._release_left -= 1
@@ -237,14 +288,16 @@ class SysidNode(Node):
             self._publish_result(res)
 
     # ------------------------------------------------------------------ outputs
-    def _apply(self, out) -> None:
+    def _apply(self, out, stamp_s: float | None = None) -> None:
         if out.active:
-            self._publish_override(True, out.command)
+            if not self._on_vehicle:   # on the vehicle the relay runs there; the timer re-sends the request
+                self._publish_override(True, out.command, stamp_s)
             return
         if out.ended:
             # Hand the controller back now and a few more times (a lost message must not leave the relay on).
             self._publish_override(False, 0.0)
             self._release_left = RELEASE_REPEATS
+            self._idle_subscriptions(True)
             if out.abort_reason:
                 self.get_logger().error(f'MRFT aborted: {out.abort_reason}')
             self._pending = self._worker.submit(self._identify)
@@ -258,12 +311,22 @@ class SysidNode(Node):
             self._model = DnnMrftModel.load(self._dnn_path or DEFAULT_MODEL)
         return self._session.finish(self._model)
 
-    def _publish_override(self, active: bool, command: float) -> None:
+    def _publish_override(self, active: bool, command: float, stamp_s: float | None = None) -> None:
         m = ControllerOverride()
-        m.header.stamp = self.get_clock().now().to_msg()
+        if stamp_s is None:
+            m.header.stamp = self.get_clock().now().to_msg()
+        else:   # the stamp of the measurement the relay acted on (the vehicle can measure the loop delay)
+            ns = int(round(stamp_s * 1e9))
+            m.header.stamp.sec, m.header.stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
         m.channel = ControllerOverride.CHANNEL_Z
         m.active = bool(active)
         m.command = float(command)
+        if self._on_vehicle:
+            cfg = self._session.relay_config
+            m.mode = ControllerOverride.MODE_MRFT
+            m.mrft_beta, m.mrft_noise_band = float(cfg.beta), float(cfg.noise_band)
+            m.mrft_min_switch_interval_s = float(cfg.min_switch_interval_s)
+            m.mrft_max_error = float(self._session.limits.max_excursion_m)
         self._ov_pub.publish(m)
 
     def _publish_result(self, res: IdentificationResult) -> None:
@@ -294,6 +357,12 @@ class SysidNode(Node):
                 m.message += f'; G = {g:.4f}'
                 if self._set_g:
                     self._send_g(g)
+        m.message += (f'; relay on the {"vehicle" if self._on_vehicle else "node"}, '
+                      f'{self._session.vehicle_reports} vehicle reports')
+        delays = self._session.loop_delay_s()
+        if delays.size:
+            m.message += (f'; loop delay (measurement to applied) median {1e3 * float(np.median(delays)):.1f} ms, '
+                          f'max {1e3 * float(delays.max()):.1f} ms over {delays.size} switches')
         if math.isfinite(self._hover_at_start):
             m.message += f'; hover motor command {self._hover_at_start:.4f}'
             if math.isfinite(self._hover_ref):

@@ -112,7 +112,9 @@ def measure_oscillation(t_s: np.ndarray, e: np.ndarray, u: np.ndarray, test: Con
     width = max(1, int(round(np.median(np.diff(edges)) / 40)))
     e_s = np.convolve(e, np.ones(width) / width, mode='same') if width > 1 else e
     amps = np.array([0.5 * (e_s[a:b].max() - e_s[a:b].min()) for a, b in zip(edges[:-1], edges[1:])])
-    means = np.array([e[a:b].mean() for a, b in zip(edges[:-1], edges[1:])])
+    # Time-weighted (trapezoid) means: a record received over a lossy link has gaps and uneven stamps,
+    # which would bias a plain sample mean by where the samples happen to be.
+    means = np.array([np.trapezoid(e[a:b + 1], t_s[a:b + 1]) / (t_s[b] - t_s[a]) for a, b in zip(edges[:-1], edges[1:])])
     # Longest converged tail: grow backwards while the spread stays inside the tolerances.
     n_ok = 0
     for n in range(test.min_periods, min(len(periods) - test.skip_periods, test.max_periods) + 1):

@@ -4,6 +4,17 @@ Life cycle: ``check_hover`` -> ``start`` -> ``update`` per measurement (returns 
 an abort) -> ``tick`` from a timer (measurement timeout, duration) -> ``finish`` (identification on
 the recorded run). An abort or a finished run always ends with ``active = False`` so the caller
 restores the altitude controller.
+
+Where the relay runs (``relay_on_vehicle``):
+- False: the session's own :class:`MrftRelay` computes the command from each measurement; the loop
+  then holds the transport delay to the vehicle and back.
+- True: the vehicle runs the relay (ControllerOverride MODE_MRFT, see ``vehicle_relay``); ``update``
+  only records the measurement and checks the limits, and returns the request to (re-)send.
+Either way the input record comes from the vehicle's report of what it applied and when
+(``applied``, the control/override_applied echo), so the identified dead time is the plant's from
+the applied command to the measurement's capture stamp, without the transport. Without any report
+(a vehicle that does not echo), the session's own commands at the measurement stamps are used
+(relay on the node only; the transport delay is then inside the identified tau).
 """
 from __future__ import annotations
 
@@ -37,7 +48,7 @@ class SessionLimits:
 
     max_duration_s: float = 10.0
     max_excursion_m: float = 0.25
-    measurement_timeout_s: float = 0.1
+    measurement_timeout_s: float = 0.5
     hover_max_speed_mps: float = 0.2
     hover_max_z_error_m: float = 0.1
     hover_max_age_s: float = 0.2
@@ -66,6 +77,7 @@ class SysidSession:
 
     relay_config: MrftConfig
     limits: SessionLimits = field(default_factory=SessionLimits)
+    relay_on_vehicle: bool = False
     phase: Phase = Phase.IDLE
     abort_reason: str = ''
     rejected_samples: int = 0
@@ -74,7 +86,9 @@ class SysidSession:
         self._relay = MrftRelay(self.relay_config)
         self._t: list[float] = []
         self._e: list[float] = []
-        self._u: list[float] = []
+        self._u: list[float] = []          # own relay command per measurement (relay on the node)
+        self._applied_t: list[float] = []  # the vehicle's report: command in force from stamp on
+        self._applied_u: list[float] = []
         self._t0 = math.nan
         self._last_meas_s = math.nan
 
@@ -109,6 +123,7 @@ class SysidSession:
             raise RuntimeError('a run is already in progress')
         self._relay.reset()
         self._t, self._e, self._u = [], [], []
+        self._applied_t, self._applied_u = [], []
         self._t0 = now_s
         self._last_meas_s = now_s
         self.abort_reason = ''
@@ -131,13 +146,13 @@ class SysidSession:
             return StepOutput(active=False)
         if not (math.isfinite(stamp_s) and math.isfinite(z_error_m)):
             self.rejected_samples += 1
-            return StepOutput(active=True, command=self._u[-1] if self._u else 0.0)
+            return StepOutput(active=True, command=self._last_command())
         if self._t and stamp_s <= self._t[-1]:
             self.rejected_samples += 1   # out-of-order or duplicate stamp: keep the last command
-            return StepOutput(active=True, command=self._u[-1])
+            return StepOutput(active=True, command=self._last_command())
         if abs(z_error_m) > self.limits.max_excursion_m:
             return self.abort(f'altitude excursion {z_error_m:+.3f} m beyond {self.limits.max_excursion_m} m')
-        u = self._relay.update(stamp_s, z_error_m)
+        u = self.relay_config.h if self.relay_on_vehicle else self._relay.update(stamp_s, z_error_m)
         self._t.append(stamp_s)
         self._e.append(z_error_m)
         self._u.append(u)
@@ -146,6 +161,53 @@ class SysidSession:
             self.phase = Phase.DONE
             return StepOutput(active=False, ended=True)
         return StepOutput(active=True, command=u)
+
+    def _last_command(self) -> float:
+        if self.relay_on_vehicle:
+            return self.relay_config.h
+        return self._u[-1] if self._u else 0.0
+
+    def applied(self, stamp_s: float, active: bool, command: float) -> StepOutput | None:
+        """The vehicle's report (control/override_applied): ``command`` in force from ``stamp_s`` on.
+
+        Recorded while a run is in progress; the vehicle ending a relay it runs aborts the run
+        (returns the abort to publish), otherwise None.
+        """
+        if not self.running:
+            return None
+        if not (math.isfinite(stamp_s) and math.isfinite(command)):
+            self.rejected_samples += 1
+            return None
+        if not active:
+            if self.relay_on_vehicle and self._applied_t:
+                return self.abort('the vehicle ended the relay (control/override_applied inactive)')
+            return None
+        if self._applied_t and stamp_s < self._applied_t[-1]:
+            self.rejected_samples += 1
+            return None
+        self._applied_t.append(float(stamp_s))
+        self._applied_u.append(float(command))
+        return None
+
+    @property
+    def vehicle_reports(self) -> int:
+        """Applied-command reports recorded in this run."""
+        return len(self._applied_t)
+
+    def loop_delay_s(self) -> np.ndarray:
+        """Relay on the node with vehicle reports: per switch, applied stamp minus the measurement stamp
+        the switch was decided on (the transport delay in the loop); empty otherwise."""
+        if self.relay_on_vehicle or not self._applied_t or len(self._u) < 2:
+            return np.array([])
+        t, u = np.array(self._t), np.array(self._u)
+        at, au = np.array(self._applied_t), np.array(self._applied_u)
+        sw = np.flatnonzero(np.abs(np.diff(u)) > self.relay_config.h) + 1
+        out = []
+        for i in sw:
+            j = np.flatnonzero((at >= t[i]) & (np.abs(au - u[i]) < 1e-9))
+            if j.size:
+                out.append(at[j[0]] - t[i])
+        return np.array(out)
 
     def tick(self, now_s: float) -> StepOutput | None:
         """Timer check: measurement timeout aborts; None while nothing changes."""
@@ -159,9 +221,22 @@ class SysidSession:
         return None
 
     def record(self) -> MrftRecord:
-        """The run so far."""
-        return MrftRecord(np.array(self._t), np.array(self._e), np.array(self._u), self.relay_config.h,
-                          self.relay_config.beta)
+        """The run so far: the measurements with the input in force at each instant.
+
+        With vehicle reports, the time axis is the union of the measurement stamps and the report
+        stamps (the error linearly interpolated at the latter), so each switch sits where the vehicle
+        applied it and the Fourier integral of the held input is exact; samples before the first
+        report are dropped.
+        """
+        t, e = np.array(self._t), np.array(self._e)
+        if not self._applied_t:
+            return MrftRecord(t, e, np.array(self._u), self.relay_config.h, self.relay_config.beta)
+        at, au = np.array(self._applied_t), np.array(self._applied_u)
+        keep = (at >= (t[0] if t.size else np.inf)) & (at <= (t[-1] if t.size else -np.inf))
+        tt = np.union1d(t[t >= at[0]], at[keep])
+        ee = np.interp(tt, t, e) if t.size else tt * np.nan
+        idx = np.searchsorted(at, tt, side='right') - 1
+        return MrftRecord(tt, ee, au[idx], self.relay_config.h, self.relay_config.beta)
 
     def finish(self, model=None) -> IdentificationResult:
         """Identify from the recorded run (call after the run ended; heavy: not in a callback)."""
@@ -169,4 +244,6 @@ class SysidSession:
             return IdentificationResult(False, f'aborted: {self.abort_reason}')
         if len(self._t) < 10:
             return IdentificationResult(False, 'too few measurements recorded')
+        if self.relay_on_vehicle and not self._applied_t:
+            return IdentificationResult(False, 'the vehicle did not report the relay output (control/override_applied)')
         return identify([self.record()], model)
