@@ -15,7 +15,7 @@ import dataclasses
 import functools
 import os
 import sys
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -26,10 +26,11 @@ from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
-from hdi_detector.cdr_columns import decode_columns
-from hdi_detector.mcap_fast import McapFormatError, read_mcap_messages
+from hdi_detector.cdr_columns import decode_columns, decode_rows
+from hdi_detector.mcap_fast import McapFormatError, TopicMessages, read_mcap
 
 MSGS_PACKAGE = 'hdi_detector_msgs'
+_YAML_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)  # libyaml: 10x faster on metadata.yaml
 _TIME_TYPES = ('builtin_interfaces/msg/Time', 'builtin_interfaces/msg/Duration')
 _STORAGES = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
 
@@ -159,7 +160,8 @@ class TopicArrays:
     stamp_s: np.ndarray
     recv_s: np.ndarray
     fields: dict[str, np.ndarray]
-    raw: list[bytes] = dataclasses.field(default_factory=list, repr=False)
+    raw: Sequence[bytes] = dataclasses.field(default_factory=list, repr=False)
+    """The raw CDR messages (a list, or a :class:`RawMessages` that makes the bytes objects on first use)."""
 
     @property
     def messages(self) -> list[Any]:
@@ -208,39 +210,51 @@ def _stack(values: list[Any]) -> np.ndarray:
     return np.asarray(values)
 
 
-def _connections_for(reader: Reader, topics: Iterable[str] | None, path: Path) -> list[Connection]:
+def _connections_for(reader: Reader, topics: Iterable[str] | None, path: Path,
+                     optional_topics: Iterable[str] = ()) -> list[Connection]:
     if topics is None:
         return list(reader.connections)
     wanted = {t.lstrip('/') for t in topics}  # a bag may name topics with or without the leading '/'
-    conns = [c for c in reader.connections if c.topic.lstrip('/') in wanted]
+    optional = {t.lstrip('/') for t in optional_topics}
+    conns = [c for c in reader.connections if c.topic.lstrip('/') in wanted | optional]
     missing = wanted - {c.topic.lstrip('/') for c in conns}
     if missing:
         raise BagError(f'{path}: topics not in bag: {sorted(missing)}; bag has {sorted(c.topic for c in reader.connections)}')
     return conns
 
 
-def read_bag(path: str | os.PathLike, topics: Iterable[str] | None = None) -> dict[str, TopicArrays]:
+def read_bag(path: str | os.PathLike, topics: Iterable[str] | None = None,
+             optional_topics: Iterable[str] = ()) -> dict[str, TopicArrays]:
     """Read ``topics`` (all when None; names with or without the leading '/') into arrays.
 
-    Keys of the result are topic names without the leading '/'. Raises :class:`BagError`
-    naming the file when the bag is missing, truncated or corrupt.
+    ``optional_topics`` (with ``topics``) are read too where the bag has them. Keys of the result are
+    topic names without the leading '/'. Raises :class:`BagError` naming the file when the bag is
+    missing, truncated or corrupt, or lacks one of ``topics``.
     """
     path = Path(path)
     store = typestore()
-    raw: dict[str, dict[str, Any]] = {}
     try:
-        with Reader(path) as reader:
-            conns = _connections_for(reader, topics, path)
-            for conn in conns:
-                raw[conn.topic] = {'msgtype': conn.msgtype, 'recv': [], 'raw': []}
-            if not _read_mcap_fast(reader, raw):
-                for conn, t_ns, data in reader.messages(connections=conns):
-                    entry = raw[conn.topic]
-                    entry['recv'].append(t_ns)
-                    entry['raw'].append(bytes(data))
+        raw = None
+        info = _mcap_info(path)
+        if info is not None:  # a plain MCAP bag: read directly, without opening it through rosbags
+            raw = _entries(_connections_for(info, topics, path, optional_topics))
+            if not _read_mcap_fast(info, raw):
+                raw = None
+        if raw is None:
+            with Reader(path) as reader:
+                conns = _connections_for(reader, topics, path, optional_topics)
+                raw = _entries(conns)
+                if info is not None or not _read_mcap_fast(reader, raw):
+                    for conn, t_ns, data in reader.messages(connections=conns):
+                        entry = raw[conn.topic]
+                        entry['recv'].append(t_ns)
+                        entry['raw'].append(bytes(data))
         result: dict[str, TopicArrays] = {}
         for topic, entry in raw.items():
-            fields = decode_columns(store.fielddefs, entry['msgtype'], entry['raw'])
+            if entry['rows'] is not None:
+                fields = decode_rows(store.fielddefs, entry['msgtype'], entry['rows'], mixed_layouts=True)
+            else:
+                fields = decode_columns(store.fielddefs, entry['msgtype'], list(entry['raw']), mixed_layouts=True)
             if fields is None:
                 fields = flatten_messages([store.deserialize_cdr(r, entry['msgtype']) for r in entry['raw']])
             result[topic.lstrip('/')] = _topic_arrays(topic, entry, fields)
@@ -251,29 +265,101 @@ def read_bag(path: str | os.PathLike, topics: Iterable[str] | None = None) -> di
     return result
 
 
-def _read_mcap_fast(reader: Reader, raw: dict[str, dict[str, Any]]) -> bool:
+class RawMessages(Sequence):
+    """A topic's raw CDR messages, made into ``bytes`` objects only when first asked for (a list's equal)."""
+
+    def __init__(self, messages: TopicMessages) -> None:
+        self._messages = messages
+        self._list: list[bytes] | None = None
+
+    def _items(self) -> list[bytes]:
+        if self._list is None:
+            self._list = self._messages.raw()
+        return self._list
+
+    def __getitem__(self, i):
+        return self._items()[i]
+
+    def __len__(self) -> int:
+        return len(self._messages)
+
+    def __iter__(self):
+        return iter(self._items())
+
+    def __eq__(self, other: object) -> bool:
+        if isinstance(other, (list, RawMessages)):
+            return self._items() == list(other)
+        return NotImplemented
+
+    def __repr__(self) -> str:
+        return f'RawMessages({len(self)} messages)'
+
+
+@dataclasses.dataclass(frozen=True)
+class _Topic:
+    """A topic as metadata.yaml lists it (the fields of rosbags' Connection that reading needs)."""
+
+    topic: str
+    msgtype: str
+    msgcount: int
+
+
+@dataclasses.dataclass(frozen=True)
+class _McapInfo:
+    """An MCAP bag's folder, files and topics from its metadata.yaml (what ``_read_mcap_fast`` reads)."""
+
+    path: Path
+    files: tuple[Path, ...]
+    connections: tuple[_Topic, ...]
+
+
+def _mcap_info(path: Path) -> _McapInfo | None:
+    """The bag's files and topics when metadata.yaml describes an uncompressed MCAP bag whose files exist;
+    None for anything else (rosbags then opens the bag and names what is wrong)."""
+    try:
+        info = (yaml.load((path / 'metadata.yaml').read_text(), Loader=_YAML_LOADER) or {}).get(
+            'rosbag2_bagfile_information', {})
+        if info.get('storage_identifier') != 'mcap' or info.get('compression_format'):
+            return None
+        files = tuple(path / f for f in info.get('relative_file_paths', []))
+        if not files or any(f.suffix != '.mcap' or not f.exists() for f in files):
+            return None
+        topics = tuple(_Topic(t['topic_metadata']['name'], t['topic_metadata']['type'], int(t['message_count']))
+                       for t in info['topics_with_message_count'])
+    except (OSError, yaml.YAMLError, AttributeError, KeyError, TypeError, ValueError):
+        return None
+    return _McapInfo(path, files, topics)
+
+
+def _entries(conns) -> dict[str, dict[str, Any]]:
+    return {c.topic: {'msgtype': c.msgtype, 'recv': [], 'raw': [], 'rows': None} for c in conns}
+
+
+def _read_mcap_fast(reader: Reader | _McapInfo, raw: dict[str, dict[str, Any]]) -> bool:
     """Fill ``raw`` with :mod:`hdi_detector.mcap_fast` when the bag is MCAP; False to use rosbags instead."""
-    info = (yaml.safe_load((Path(reader.path) / 'metadata.yaml').read_text()) or {}).get(
-        'rosbag2_bagfile_information', {})
-    if info.get('storage_identifier') != 'mcap' or info.get('compression_format'):
+    info = reader if isinstance(reader, _McapInfo) else _mcap_info(Path(reader.path))
+    if info is None:
         return False
-    files = [Path(reader.path) / f for f in info.get('relative_file_paths', [])]
-    if not files or any(f.suffix != '.mcap' or not f.exists() for f in files):
-        return False
-    entries = {topic: {'recv': [], 'raw': []} for topic in raw}
+    files = info.files
+    per_file: dict[str, list[TopicMessages]] = {topic: [] for topic in raw}
     try:
         for f in files:
-            for topic, msgs in read_mcap_messages(f).items():
-                if topic in entries:
-                    entries[topic]['recv'].extend(m[0] for m in msgs)
-                    entries[topic]['raw'].extend(m[1] for m in msgs)
+            for topic, msgs in read_mcap(f).items():
+                if topic in per_file:
+                    per_file[topic].append(msgs)
     except McapFormatError:
         return False  # rosbags reads it (or names what is wrong with it)
     counts = {c.topic: c.msgcount for c in reader.connections}
-    if any(len(e['raw']) != counts.get(topic, len(e['raw'])) for topic, e in entries.items()):
-        return False  # the summary disagrees: let rosbags decide
-    for topic, e in entries.items():
-        raw[topic]['recv'], raw[topic]['raw'] = e['recv'], e['raw']
+    for topic, parts in per_file.items():
+        if sum(map(len, parts)) != counts.get(topic, sum(map(len, parts))):
+            return False  # the summary disagrees: let rosbags decide
+    for topic, parts in per_file.items():
+        entry = raw[topic]
+        if len(parts) == 1:
+            entry['recv'], entry['raw'], entry['rows'] = parts[0].log_time_ns, RawMessages(parts[0]), parts[0].rows()
+        else:  # a split bag: files in order, as rosbags reads them
+            entry['recv'] = [t for m in parts for t in m.log_time_ns.tolist()]
+            entry['raw'] = [r for m in parts for r in m.raw()]
     return True
 
 

@@ -3,8 +3,9 @@
 Bag replay reads tens of thousands of IMU messages per flight minute; deserialising each one in
 Python dominated the offline evaluation. Messages of one topic whose layout has no sequences and
 whose strings have the same length in every message share one byte layout, so each numeric field
-is a strided view of the stacked raw bytes. :func:`decode_columns` returns None when that does not
-hold (the caller then deserialises message by message), so it never gives a wrong answer.
+is a strided view of the stacked raw bytes; messages whose strings differ in length are decoded in
+groups, one layout each. :func:`decode_columns` returns None when that does not hold (the caller then
+deserialises message by message), so it never gives a wrong answer.
 """
 from __future__ import annotations
 
@@ -19,6 +20,7 @@ _PRIMITIVES = {
 }
 _TIME_TYPES = ('builtin_interfaces/msg/Time', 'builtin_interfaces/msg/Duration')
 _CDR_LE_HEADER = b'\x00\x01\x00\x00'
+_LE_HEADER = np.frombuffer(_CDR_LE_HEADER, dtype=np.uint8)
 NODE_BASE, NODE_NAME, NODE_ARRAY, NODE_SEQUENCE = 1, 2, 3, 4
 
 
@@ -84,23 +86,90 @@ def layout(fielddefs: dict, msgtype: str, sample: bytes) -> list[tuple]:
     return leaves
 
 
-def decode_columns(fielddefs: dict, msgtype: str, raw: list[bytes]) -> dict[str, np.ndarray] | None:
+def decode_columns(fielddefs: dict, msgtype: str, raw: list[bytes],
+                   mixed_layouts: bool = False) -> dict[str, np.ndarray] | None:
     """Decode a topic's raw CDR messages into flattened columns, or None if they do not share a layout.
 
     Column names, dtypes and shapes equal those of message-by-message flattening: scalars as
     float64 / int64 / bool, fixed arrays in their element dtype, Time fields as float seconds,
-    strings as object arrays of str.
+    strings as object arrays of str. ``mixed_layouts``: messages whose strings differ in length are
+    decoded in groups of one layout each (instead of None).
     """
     if not raw:
         return None
-    length = len(raw[0])
-    if any(len(r) != length for r in raw):
+    lengths = np.fromiter(map(len, raw), dtype=np.int64, count=len(raw))
+    if np.all(lengths == lengths[0]):
+        return decode_rows(fielddefs, msgtype, np.frombuffer(b''.join(raw), dtype=np.uint8).reshape(len(raw), -1),
+                           mixed_layouts)
+    if not mixed_layouts:
         return None
-    try:
-        leaves = layout(fielddefs, msgtype, raw[0])
-    except (_Unsupported, struct.error, KeyError):
+    cols: dict[str, Any] | None = None
+    for length in np.unique(lengths).tolist():  # one fixed layout per message length (strings differ)
+        idx = np.flatnonzero(lengths == length)
+        part = decode_rows(fielddefs, msgtype,
+                           np.frombuffer(b''.join([raw[i] for i in idx.tolist()]), dtype=np.uint8).reshape(len(idx), -1),
+                           True)
+        if part is None:
+            return None
+        cols = _scatter(cols, part, idx, len(raw))
+        if cols is None:
+            return None
+    return cols
+
+
+def decode_rows(fielddefs: dict, msgtype: str, rows: np.ndarray,
+                mixed_layouts: bool = False) -> dict[str, np.ndarray] | None:
+    """``decode_columns`` of messages given as an (n, length) uint8 matrix (all of one length).
+
+    With ``mixed_layouts``, messages whose strings differ in length (the same total length, thanks to
+    alignment padding) are decoded in groups of one layout each; else they give None.
+    """
+    n = len(rows)
+    if n == 0 or rows.ndim != 2 or rows.shape[1] < 4 or np.any(rows[:, :4] != _LE_HEADER):
         return None
-    rows = np.frombuffer(b''.join(raw), dtype=np.uint8).reshape(len(raw), length)[:, 4:]
+    todo = np.arange(n)
+    cols: dict[str, Any] | None = None
+    while len(todo):
+        try:
+            leaves = layout(fielddefs, msgtype, rows[todo[0]].tobytes())
+        except (_Unsupported, struct.error, KeyError):
+            return None
+        same = np.ones(len(todo), dtype=bool)
+        for leaf in leaves:  # a message has this layout iff its string lengths are the layout's
+            if leaf[0] == 'str':
+                offset = 4 + leaf[2]
+                field_len = np.ascontiguousarray(rows[todo, offset - 4:offset]).view('<u4')[:, 0]
+                same &= field_len == leaf[3]
+        idx = todo[same]
+        if len(idx) < n and not mixed_layouts:
+            return None
+        part = _decode_layout(leaves, rows if len(idx) == n else rows[idx])
+        if len(idx) == n:
+            return part
+        cols = _scatter(cols, part, idx, n)
+        if cols is None:
+            return None
+        todo = todo[~same]
+    return cols
+
+
+def _scatter(cols: dict[str, Any] | None, part: dict[str, np.ndarray], idx: np.ndarray,
+             n: int) -> dict[str, Any] | None:
+    """Place ``part`` (rows ``idx`` of n) into ``cols``; None when the parts disagree in columns or dtypes."""
+    if cols is None:
+        cols = {name: np.empty((n,) + col.shape[1:], dtype=col.dtype) for name, col in part.items()}
+    elif sorted(cols) != sorted(part) or any(cols[k].dtype != v.dtype or cols[k].shape[1:] != v.shape[1:]
+                                             for k, v in part.items()):
+        return None
+    for name, col in part.items():
+        cols[name][idx] = col
+    return cols
+
+
+def _decode_layout(leaves: list[tuple], rows: np.ndarray) -> dict[str, np.ndarray]:
+    """Columns of messages (n, length) uint8 that all share the layout ``leaves``."""
+    n = len(rows)
+    rows = rows[:, 4:]  # the CDR header
     cols: dict[str, Any] = {}
     for leaf in leaves:
         kind, name, offset = leaf[0], leaf[1], leaf[2]
@@ -111,20 +180,17 @@ def decode_columns(fielddefs: dict, msgtype: str, raw: list[bytes]) -> dict[str,
             cols[name] = sec + nsec * 1e-9
         elif kind == 'str':
             nbytes = leaf[3]
-            length_field = np.ascontiguousarray(rows[:, offset - 4:offset]).view('<u4')[:, 0]
-            if not np.all(length_field == nbytes):
-                return None
             block = rows[:, offset:offset + nbytes - 1]  # drop the terminating NUL
-            arr = np.empty(len(raw), dtype=object)
+            arr = np.empty(n, dtype=object)
             if np.all(block == block[0]):
-                arr[:] = [bytes(block[0]).decode()] * len(raw)
+                arr[:] = [bytes(block[0]).decode()] * n
             else:
                 arr[:] = [bytes(b).decode() for b in block]
             cols[name] = arr
         else:
             dt, count = np.dtype(leaf[3]), leaf[4]
-            n = max(count, 1)
-            block = np.ascontiguousarray(rows[:, offset:offset + dt.itemsize * n]).view(dt)
+            width = max(count, 1)
+            block = np.ascontiguousarray(rows[:, offset:offset + dt.itemsize * width]).view(dt)
             if count == 0:
                 col = block[:, 0]
                 if dt.kind == 'f':

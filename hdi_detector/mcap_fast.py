@@ -1,17 +1,24 @@
 """A minimal, fast reader of the MCAP files rosbag2 writes: all messages of a file, grouped by topic.
 
 rosbags' MCAP reader parses every record in Python objects and merges the channels by time; for a
-minute of a 1 kHz flight that was most of the offline evaluation's time. This reader walks the
-records with ``struct.unpack_from`` and decompresses chunks (zstd, lz4 or none) in C. It reads only
-what bag replay needs (topic, log time, raw CDR) and raises :class:`McapFormatError` on anything it
-does not understand, so the caller can fall back to rosbags (which also checks CRCs and the summary).
+minute of a 1 kHz flight that was most of the offline evaluation's time. This reader decompresses
+chunks (zstd, lz4 or none) in C and locates a chunk's messages from the Message Index records that
+follow it (offsets per channel) with numpy, so no Python code runs per message. The index is checked
+against the chunk (every indexed offset holds a message record of that channel and log time, and the
+indexed records plus the non-message records between them tile the chunk exactly); a chunk without a
+usable index is walked record by record with ``struct.unpack_from``. It reads only what bag replay
+needs (topic, log time, raw CDR) and raises :class:`McapFormatError` on anything it does not
+understand, so the caller can fall back to rosbags (which also checks CRCs and the summary).
 """
 from __future__ import annotations
 
 import struct
 from collections import defaultdict
+from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 from lz4.frame import decompress as lz4_decompress
 
 try:  # Python 3.14
@@ -20,14 +27,87 @@ except ImportError:  # pragma: no cover - the venv's Python 3.12 path
     from backports import zstd
 
 MAGIC = b'\x89MCAP0\r\n'
-OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_DATA_END = 0x04, 0x05, 0x06, 0x0F
+OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_MESSAGE_INDEX, OP_DATA_END = 0x04, 0x05, 0x06, 0x07, 0x0F
 _REC = struct.Struct('<BQ')
 _MSG = struct.Struct('<HIQQ')
 _U16, _U32, _U64 = struct.Struct('<H'), struct.Struct('<I'), struct.Struct('<Q')
+_MSG_HEAD = 9 + 22  # record header (opcode, length) + channel id, sequence, log time, publish time
 
 
 class McapFormatError(ValueError):
     """The file is not an MCAP file this reader handles (truncated, corrupt, or an unknown compression)."""
+
+
+@dataclass
+class TopicMessages:
+    """One topic's messages in log-time order: log times and the raw CDR bytes, kept in the chunk buffers.
+
+    ``raw()`` gives a list of bytes; ``rows()`` the messages stacked as an (n, length) uint8 matrix
+    when all have the same length (what columnar CDR decoding needs, without a bytes object each).
+    """
+
+    log_time_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    _segments: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=list, repr=False)
+    _order: np.ndarray | None = field(default=None, repr=False)
+
+    def __len__(self) -> int:
+        return len(self.log_time_ns)
+
+    def lengths(self) -> np.ndarray:
+        """Byte length of each message (log-time order)."""
+        n = np.concatenate([seg[2] for seg in self._segments]) if self._segments else np.zeros(0, np.int64)
+        return n if self._order is None else n[self._order]
+
+    def rows(self) -> np.ndarray | None:
+        """(n, length) uint8 matrix of the messages, or None when their lengths differ."""
+        lengths = self.lengths()
+        if len(lengths) == 0 or np.any(lengths != lengths[0]):
+            return None
+        n = int(lengths[0])
+        # A window of n bytes at every offset (a view), indexed by the message starts: one copy, no index matrix.
+        rows = np.concatenate([sliding_window_view(buf, n)[starts] for buf, starts, _ in self._segments])
+        return rows if self._order is None else rows[self._order]
+
+    def raw(self) -> list[bytes]:
+        """The messages as bytes objects (log-time order)."""
+        out: list[bytes] = []
+        for buf, starts, lengths in self._segments:
+            blob = buf.base if isinstance(buf.base, bytes) else buf.tobytes()
+            out.extend(blob[s:s + n] for s, n in zip(starts.tolist(), lengths.tolist()))
+        return out if self._order is None else [out[i] for i in self._order.tolist()]
+
+
+class _Collector:
+    """Per-topic segments (buffer, start offsets, lengths, log times) in file order."""
+
+    def __init__(self) -> None:
+        self.channels: dict[int, str] = {}
+        self.parts: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]] = defaultdict(list)
+
+    def add_listed(self, msgs: list[tuple[int, int, bytes]]) -> None:
+        """Messages found by walking records: (channel id, log time, data)."""
+        by_topic: dict[str, list[tuple[int, bytes]]] = defaultdict(list)
+        for channel_id, log_time, data in msgs:
+            topic = self.channels.get(channel_id)
+            if topic is None:
+                raise McapFormatError(f'message on unknown channel {channel_id}')
+            by_topic[topic].append((log_time, data))
+        for topic, items in by_topic.items():
+            lengths = np.array([len(d) for _, d in items], dtype=np.int64)
+            starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
+            buf = np.frombuffer(b''.join(d for _, d in items), dtype=np.uint8)
+            self.parts[topic].append((buf, starts, lengths, np.array([t for t, _ in items], dtype=np.int64)))
+
+    def result(self) -> dict[str, TopicMessages]:
+        out = {}
+        for topic, parts in self.parts.items():
+            times = np.concatenate([p[3] for p in parts])
+            order = None
+            if len(times) > 1 and np.any(times[1:] < times[:-1]):
+                order = np.argsort(times, kind='stable')  # log-time order, file order among equal times
+                times = times[order]
+            out[topic] = TopicMessages(times, [(p[0], p[1], p[2]) for p in parts], order)
+        return out
 
 
 def _string(buf, pos: int) -> tuple[str, int]:
@@ -36,7 +116,8 @@ def _string(buf, pos: int) -> tuple[str, int]:
     return bytes(buf[pos:pos + n]).decode(), pos + n
 
 
-def _records(buf, start: int, end: int, channels: dict[int, str], out: dict[str, list], nested: bool) -> None:
+def _iter_records(buf, start: int, end: int):
+    """(opcode, body start, record end) of each record in buf[start:end]."""
     pos = start
     while pos < end:
         if pos + 9 > end:
@@ -46,52 +127,144 @@ def _records(buf, start: int, end: int, channels: dict[int, str], out: dict[str,
         pos = body + length
         if pos > end:
             raise McapFormatError(f'record 0x{op:02x} runs past the end of its container')
+        yield op, body, pos
+
+
+def _walk(buf, start: int, end: int, channels: dict[int, str], msgs: list | None) -> None:
+    """Walk the records of a chunk (or a stretch of one): channels are noted, messages listed.
+
+    ``msgs`` None: a message record here is an error (a stretch between indexed messages must hold none).
+    """
+    for op, body, pos in _iter_records(buf, start, end):
         if op == OP_MESSAGE:
+            if msgs is None:
+                raise McapFormatError('message record missing from the message index')
             channel_id, _seq, log_time, _pub = _MSG.unpack_from(buf, body)
-            topic = channels.get(channel_id)
-            if topic is None:
-                raise McapFormatError(f'message on unknown channel {channel_id}')
-            out[topic].append((log_time, bytes(buf[body + 22:pos])))
+            msgs.append((channel_id, log_time, bytes(buf[body + 22:pos])))
         elif op == OP_CHANNEL:
             (channel_id,) = _U16.unpack_from(buf, body)
             topic, _ = _string(buf, body + 4)
             channels[channel_id] = topic
-        elif op == OP_CHUNK and not nested:
-            p = body + 24  # message start/end time, uncompressed size
-            (size,) = _U64.unpack_from(buf, body + 16)
-            p += 4  # uncompressed CRC
-            compression, p = _string(buf, p)
-            (nbytes,) = _U64.unpack_from(buf, p)
-            p += 8
-            raw = buf[p:p + nbytes]
-            if compression == '':
-                data = bytes(raw)
-            elif compression == 'zstd':
-                data = zstd.decompress(raw)
-            elif compression == 'lz4':
-                data = lz4_decompress(raw)
-            else:
-                raise McapFormatError(f'unknown chunk compression {compression!r}')
-            if len(data) != size:
-                raise McapFormatError('chunk decompressed to the wrong size')
-            _records(memoryview(data), 0, len(data), channels, out, nested=True)
+
+
+def _decompress(buf, body: int) -> bytes:
+    (size,) = _U64.unpack_from(buf, body + 16)  # after message start/end time: uncompressed size
+    compression, p = _string(buf, body + 28)  # after the uncompressed CRC
+    (nbytes,) = _U64.unpack_from(buf, p)
+    p += 8
+    raw = buf[p:p + nbytes]
+    if compression == '':
+        data = bytes(raw)
+    elif compression == 'zstd':
+        data = zstd.decompress(raw)
+    elif compression == 'lz4':
+        data = lz4_decompress(raw)
+    else:
+        raise McapFormatError(f'unknown chunk compression {compression!r}')
+    if len(data) != size:
+        raise McapFormatError('chunk decompressed to the wrong size')
+    return data
+
+
+def _indexed_chunk(data: bytes, index: list[tuple[int, np.ndarray]], out: _Collector) -> bool:
+    """Add a chunk's messages located through its message index; False when the index does not fit."""
+    if not index:
+        return False
+    buf = np.frombuffer(data, dtype=np.uint8)
+    size = len(buf)
+    offsets, channel_ids, times = [], [], []
+    for channel_id, recs in index:
+        offsets.append(recs[:, 1].astype(np.int64))
+        times.append(recs[:, 0].astype(np.int64))
+        channel_ids.append(np.full(len(recs), channel_id, dtype=np.int64))
+    off = np.concatenate(offsets)
+    t = np.concatenate(times)
+    ch = np.concatenate(channel_ids)
+    if len(off) == 0 or off.min() < 0 or off.max() > size - _MSG_HEAD:
+        return False
+    head = sliding_window_view(buf, _MSG_HEAD)[off]  # each indexed record's header, (n, 31)
+    length = np.ascontiguousarray(head[:, 1:9]).view('<u8')[:, 0].astype(np.int64)
+    if (np.any(head[:, 0] != OP_MESSAGE) or np.any(length < 22)
+            or np.any(np.ascontiguousarray(head[:, 9:11]).view('<u2')[:, 0] != ch)
+            or np.any(np.ascontiguousarray(head[:, 15:23]).view('<u8')[:, 0].astype(np.int64) != t)):
+        return False
+    order = np.argsort(off, kind='stable')
+    off, t, ch, length = off[order], t[order], ch[order], length[order]
+    end = off + 9 + length
+    if end[-1] > size or np.any(off[1:] < end[:-1]):
+        return False
+    # Stretches not covered by indexed messages must hold only other records (schemas, channels).
+    gap_starts = np.concatenate([[0], end])
+    gap_ends = np.concatenate([off, [size]])
+    for a, b in zip(gap_starts[gap_starts < gap_ends].tolist(), gap_ends[gap_starts < gap_ends].tolist()):
+        _walk(data, a, b, out.channels, None)
+    starts = off + _MSG_HEAD
+    lengths = length - 22
+    for channel_id in np.unique(ch).tolist():
+        topic = out.channels.get(channel_id)
+        if topic is None:
+            raise McapFormatError(f'message on unknown channel {channel_id}')
+        sel = ch == channel_id
+        out.parts[topic].append((buf, starts[sel], lengths[sel], t[sel]))
+    return True
+
+
+def read_mcap(path: str | Path) -> dict[str, TopicMessages]:
+    """``{topic: TopicMessages}`` of an MCAP file, each topic in log-time order (file order among ties)."""
+    data = Path(path).read_bytes()
+    if not data.startswith(MAGIC) or not data.endswith(MAGIC):
+        raise McapFormatError(f'{path}: not a complete MCAP file (magic missing)')
+    try:
+        return _read(memoryview(data), len(MAGIC), len(data) - len(MAGIC))
+    except (struct.error, UnicodeDecodeError, zstd.ZstdError if hasattr(zstd, 'ZstdError') else ValueError,
+            RuntimeError) as exc:
+        raise McapFormatError(f'{path}: {type(exc).__name__}: {exc}') from exc
+    except McapFormatError as exc:
+        raise McapFormatError(f'{path}: {exc}') from exc
+
+
+def _read(buf: memoryview, start: int, end: int) -> dict[str, TopicMessages]:
+    out = _Collector()
+    chunk: bytes | None = None  # the last chunk, decompressed, until its message index has been read
+    index: list[tuple[int, np.ndarray]] = []
+
+    def finish_chunk() -> None:
+        if chunk is not None and not _indexed_chunk(chunk, index, out):
+            msgs: list = []
+            _walk(chunk, 0, len(chunk), out.channels, msgs)
+            out.add_listed(msgs)
+
+    top_level: list = []  # messages outside chunks
+    for op, body, pos in _iter_records(buf, start, end):
+        if op == OP_MESSAGE_INDEX:
+            (channel_id,) = _U16.unpack_from(buf, body)
+            (nbytes,) = _U32.unpack_from(buf, body + 2)
+            if nbytes % 16 or body + 6 + nbytes > pos:
+                raise McapFormatError('malformed message index')
+            index.append((channel_id, np.frombuffer(buf, dtype='<u8', count=nbytes // 8, offset=body + 6).reshape(-1, 2)))
+            continue
+        finish_chunk()
+        chunk, index = None, []
+        if op == OP_CHUNK:
+            chunk = _decompress(buf, body)
+        elif op == OP_MESSAGE:
+            channel_id, _seq, log_time, _pub = _MSG.unpack_from(buf, body)
+            top_level.append((channel_id, log_time, bytes(buf[body + 22:pos])))
+            continue
+        elif op == OP_CHANNEL:
+            (channel_id,) = _U16.unpack_from(buf, body)
+            out.channels[channel_id], _ = _string(buf, body + 4)
         elif op == OP_DATA_END:
-            return
+            break
+        if top_level:
+            out.add_listed(top_level)
+            top_level = []
+    finish_chunk()
+    if top_level:
+        out.add_listed(top_level)
+    return out.result()
 
 
 def read_mcap_messages(path: str | Path) -> dict[str, list[tuple[int, bytes]]]:
     """``{topic: [(log_time_ns, cdr_bytes), ...]}`` in log-time order per topic."""
-    data = Path(path).read_bytes()
-    if not data.startswith(MAGIC) or not data.endswith(MAGIC):
-        raise McapFormatError(f'{path}: not a complete MCAP file (magic missing)')
-    buf = memoryview(data)
-    out: dict[str, list[tuple[int, bytes]]] = defaultdict(list)
-    try:
-        _records(buf, len(MAGIC), len(data) - len(MAGIC), {}, out, nested=False)
-    except (struct.error, UnicodeDecodeError, zstd.ZstdError if hasattr(zstd, 'ZstdError') else ValueError,
-            RuntimeError) as exc:
-        raise McapFormatError(f'{path}: {type(exc).__name__}: {exc}') from exc
-    for msgs in out.values():
-        if any(msgs[i][0] > msgs[i + 1][0] for i in range(len(msgs) - 1)):
-            msgs.sort(key=lambda m: m[0])
-    return dict(out)
+    return {topic: list(zip(m.log_time_ns.tolist(), m.raw())) for topic, m in read_mcap(path).items()}

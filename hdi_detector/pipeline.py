@@ -65,11 +65,9 @@ def _wxyz(t: bag_io.TopicArrays, prefix: str) -> np.ndarray:
 
 def read_streams(path: str | Path) -> BagStreams:
     """Read the topics the offline path needs (BagError naming the file when any is missing)."""
-    # All topics: bag_io's topic filter misses topics recorded without a leading '/' (reported to the lead).
-    b = bag_io.read_bag(path)
-    missing = [t for t in (IMU_TOPIC, MOCAP_TOPIC, SETPOINT_TOPIC, MOTORS_TOPIC) if t not in b]
-    if missing:
-        raise bag_io.BagError(f'{path}: topics not in bag: {missing}; bag has {sorted(b)}')
+    # Only these topics are decoded (not ground_truth/odom and the like); the label where the bag has it.
+    b = bag_io.read_bag(path, topics=(IMU_TOPIC, MOCAP_TOPIC, SETPOINT_TOPIC, MOTORS_TOPIC),
+                        optional_topics=(LABEL_TOPIC,))
     imu, mocap, sp, mot = b[IMU_TOPIC], b[MOCAP_TOPIC], b[SETPOINT_TOPIC], b[MOTORS_TOPIC]
     lab = b.get(LABEL_TOPIC)
     return BagStreams(
@@ -95,27 +93,45 @@ def merged_order(streams: BagStreams) -> tuple[np.ndarray, np.ndarray]:
 
 def run_streams(streams: BagStreams, extractor: FeatureExtractor, estimator=None,
                 on_state=None) -> list[FeatureStep]:
-    """Feed a bag's messages through estimator and extractor; ``on_state(EstimatorOutput)`` sees each state."""
+    """Feed a bag's messages through estimator and extractor; ``on_state(EstimatorOutput)`` sees each state.
+
+    Message by message as the nodes get them, through the methods the nodes call, on Python floats
+    (``Estimator.update_imu_floats``, ``FeatureExtractor.update_state_arrays``: the same arithmetic as
+    ``update_imu`` / ``update_state`` without a numpy array per 1 kHz sample; tested equal).
+    """
     if estimator is None:
         from hdi_detector.estimation import Estimator
         estimator = Estimator()
     steps: list[FeatureStep] = []
     kinds, index = merged_order(streams)
     s = streams
+    # Columns as lists of Python floats once, instead of a numpy row (and its conversion) per message.
+    imu_t, gyro, accel = s.imu_stamp_s.tolist(), s.gyro_rps.tolist(), s.accel_mps2.tolist()
+    mocap_t, mocap_p, mocap_q = s.mocap_stamp_s.tolist(), s.mocap_position_m.tolist(), s.mocap_q_wxyz.tolist()
+    sp_t, sp_p, sp_yaw = s.setpoint_stamp_s.tolist(), s.setpoint_position_m.tolist(), s.setpoint_yaw_rad.tolist()
+    motors_t, motors = s.motors_stamp_s.tolist(), s.motors.tolist()
+    update_imu, update_mocap = estimator.update_imu_floats, estimator.update_mocap
+    update_state, update_motors = extractor.update_state_arrays, extractor.update_motors
+    update_setpoint = extractor.update_setpoint
+    isfinite = math.isfinite
     for kind, i in zip(kinds.tolist(), index.tolist()):
         if kind == _IMU:
-            out = estimator.update_imu(s.imu_stamp_s[i], s.gyro_rps[i], s.accel_mps2[i])
+            g, a = gyro[i], accel[i]
+            t = imu_t[i]
+            state = update_imu(t, g[0], g[1], g[2], a[0], a[1], a[2])
             # Like estimator_node, no state downstream before the first mocap fix (position unknown).
-            if out is not None and math.isfinite(out.mocap_age_s):
+            if state is not None and isfinite(state[3]):
                 if on_state is not None:
-                    on_state(out)
-                steps += extractor.update_state(out)
-        elif kind == _MOCAP:
-            estimator.update_mocap(s.mocap_stamp_s[i], s.mocap_position_m[i], s.mocap_q_wxyz[i])
+                    on_state(estimator.last_output())
+                new = update_state(t, state[0], state[1], state[2])
+                if new:
+                    steps += new
         elif kind == _MOTORS:
-            extractor.update_motors(s.motors_stamp_s[i], s.motors[i])
+            update_motors(motors_t[i], motors[i])
+        elif kind == _MOCAP:
+            update_mocap(mocap_t[i], mocap_p[i], mocap_q[i])
         else:
-            extractor.update_setpoint(s.setpoint_stamp_s[i], s.setpoint_position_m[i], s.setpoint_yaw_rad[i])
+            update_setpoint(sp_t[i], sp_p[i], sp_yaw[i])
     return steps
 
 

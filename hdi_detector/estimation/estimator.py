@@ -151,6 +151,11 @@ class EstimatorOutput:
     """Time since the last accepted mocap fix [s] (0 when fresh; inf before the first fix)."""
 
 
+ImuState = tuple[QuatTuple, tuple[float, float, float], tuple[float, float, float], float]
+"""An accepted IMU sample's state as Python floats: (q_wxyz [w, x, y, z] body FLU -> world ENU, ENU position_m,
+ENU accel_world_mps2 gravity removed, mocap_age_s), as in :class:`EstimatorOutput`."""
+
+
 def _floats3(v: Sequence[float] | np.ndarray, what: str) -> tuple[float, float, float]:
     """Three Python floats from a 3-vector (Python floats: scalar arithmetic on np.float64 is several times slower)."""
     if isinstance(v, np.ndarray):
@@ -169,7 +174,8 @@ class Estimator:
 
     def __init__(self, params: EstimatorParams | None = None):
         """Start uninitialised; the first usable IMU sample initialises the attitude from gravity."""
-        self.params = params if params is not None else EstimatorParams()
+        self._p = params if params is not None else EstimatorParams()
+        self._squares()
         self.rejections: dict[str, int] = dict.fromkeys(REJECTION_REASONS, 0)
         self.events: dict[str, int] = dict.fromkeys(EVENT_REASONS, 0)
         self.last_rejection: str | None = None
@@ -178,9 +184,26 @@ class Estimator:
         """Total of ``events`` (a cheap "anything new?" check for throttled logging)."""
         self.reset()
 
+    @property
+    def params(self) -> EstimatorParams:
+        """The tuning in use (assigning it is ``set_params``)."""
+        return self._p
+
+    @params.setter
+    def params(self, params: EstimatorParams) -> None:
+        self.set_params(params)
+
+    def _squares(self) -> None:
+        # Squared thresholds, compared with squared norms once per 1 kHz sample.
+        p = self._p
+        self._accel_min2 = p.accel_min_mps2 ** 2
+        self._accel_max_correction2 = p.accel_max_correction_mps2 ** 2
+        self._accel_max2 = p.accel_max_mps2 ** 2
+
     def set_params(self, params: EstimatorParams) -> None:
         """Retune on the fly (e.g. a ROS parameter change); the state carries on."""
-        self.params = params
+        self._p = params
+        self._squares()
         self._pos.set_noise(params.accel_noise_density, params.mocap_position_noise_m,
                             params.initial_velocity_sigma_mps)
 
@@ -207,22 +230,29 @@ class Estimator:
     def update_imu(self, stamp_s: float, gyro_rps: Sequence[float] | np.ndarray,
                    accel_mps2: Sequence[float] | np.ndarray) -> EstimatorOutput | None:
         """Filter one IMU sample (gyro FLU rad/s, accel FLU specific force m/s^2); None when it is rejected."""
-        p = self.params
         gx, gy, gz = _floats3(gyro_rps, 'gyro_rps')
         ax, ay, az = _floats3(accel_mps2, 'accel_mps2')
-        stamp_s = float(stamp_s)
+        if self.update_imu_floats(float(stamp_s), gx, gy, gz, ax, ay, az) is None:
+            return None
+        return self.last_output()
+
+    def update_imu_floats(self, stamp_s: float, gx: float, gy: float, gz: float,
+                          ax: float, ay: float, az: float) -> ImuState | None:
+        """``update_imu`` on Python floats, returning the state as tuples of floats (None when rejected).
+
+        The one implementation of the IMU step: ``update_imu`` calls it and wraps the result in an
+        :class:`EstimatorOutput` (``last_output``); offline replay calls it directly, which saves the
+        conversions and the numpy arrays per 1 kHz sample (``hdi_detector.pipeline``).
+        """
+        p = self._p
         # One finiteness test for all seven numbers: any NaN/Inf makes the sum non-finite.
         if not math.isfinite(stamp_s + gx + gy + gz + ax + ay + az):
             return self._reject(IMU_NONFINITE)
         a_norm2 = ax * ax + ay * ay + az * az
         g_max = p.gyro_max_rps
-        if abs(gx) > g_max or abs(gy) > g_max or abs(gz) > g_max or a_norm2 > p.accel_max_mps2 ** 2:
+        if abs(gx) > g_max or abs(gy) > g_max or abs(gz) > g_max or a_norm2 > self._accel_max2:
             return self._reject(IMU_OUT_OF_RANGE)
-        usable_accel = True
-        if a_norm2 < p.accel_min_mps2 ** 2:
-            usable_accel = False
-        elif a_norm2 > p.accel_max_correction_mps2 ** 2:
-            usable_accel = False
+        usable_accel = self._accel_min2 <= a_norm2 <= self._accel_max_correction2
 
         if not self._initialised:
             if not usable_accel:
@@ -256,38 +286,46 @@ class Estimator:
             self._event(IMU_GAP)
             return self._output(stamp_s, gx, gy, gz, ax, ay, az, dt_s, integrate=False)
         if not usable_accel:
-            self._event(ACCEL_FREE_FALL if a_norm2 < p.accel_min_mps2 ** 2 else ACCEL_HIGH)
-        self._q_mad = madgwick_update_imu(self._q_mad, gx, gy, gz, ax, ay, az, p.beta, dt_s, usable_accel)
-        self._q = rotate_about_world_z(self._q_mad, self._yaw_offset_rad) if self._yaw_offset_rad else self._q_mad
+            self._event(ACCEL_FREE_FALL if a_norm2 < self._accel_min2 else ACCEL_HIGH)
+        self._q_mad = q_mad = madgwick_update_imu(self._q_mad, gx, gy, gz, ax, ay, az, p.beta, dt_s, usable_accel)
+        self._q = rotate_about_world_z(q_mad, self._yaw_offset_rad) if self._yaw_offset_rad else q_mad
         return self._output(stamp_s, gx, gy, gz, ax, ay, az, dt_s)
 
     def _output(self, stamp_s: float, gx: float, gy: float, gz: float, ax: float, ay: float, az: float,
-                dt_s: float, integrate: bool = True) -> EstimatorOutput:
-        """World acceleration, position propagation, staleness bookkeeping and the output record."""
-        qw, qx, qy, qz = self._q
+                dt_s: float, integrate: bool = True) -> ImuState:
+        """World acceleration, position propagation, staleness bookkeeping; the state as tuples of floats."""
+        q = self._q
+        qw, qx, qy, qz = q
         # R(q) rows (body -> world).
         r00, r01, r02 = 1.0 - 2.0 * (qy * qy + qz * qz), 2.0 * (qx * qy - qw * qz), 2.0 * (qx * qz + qw * qy)
         r10, r11, r12 = 2.0 * (qx * qy + qw * qz), 1.0 - 2.0 * (qx * qx + qz * qz), 2.0 * (qy * qz - qw * qx)
         r20, r21, r22 = 2.0 * (qx * qz - qw * qy), 2.0 * (qy * qz + qw * qx), 1.0 - 2.0 * (qx * qx + qy * qy)
-        wx = r00 * ax + r01 * ay + r02 * az
-        wy = r10 * ax + r11 * ay + r12 * az
-        wz = r20 * ax + r21 * ay + r22 * az - self.params.gravity_mps2
+        accel = (r00 * ax + r01 * ay + r02 * az, r10 * ax + r11 * ay + r12 * az,
+                 r20 * ax + r21 * ay + r22 * az - self._p.gravity_mps2)
         self._world_yaw_rate_rps = r20 * gx + r21 * gy + r22 * gz
         pos = self._pos
         if dt_s > 0.0:
             if integrate:
-                pos.predict(dt_s, wx, wy, wz)
+                pos.predict(dt_s, accel[0], accel[1], accel[2])
             else:
                 pos.predict(dt_s, 0.0, 0.0, 0.0)
         age = stamp_s - self._mocap_fix_stamp_s
         if age < 0.0:
             age = 0.0  # the fix is newer than this IMU sample
-        if age > self.params.mocap_timeout_s and not self._mocap_stale:
+        if age > self._p.mocap_timeout_s and not self._mocap_stale:
             self._mocap_stale = True
             self._event(MOCAP_TIMEOUT)
-        return EstimatorOutput(
-            stamp_s, np.array(self._q), np.array((pos.px, pos.py, pos.pz)), np.array((pos.vx, pos.vy, pos.vz)),
-            np.array((wx, wy, wz)), np.array((gx, gy, gz)), age)
+        self._last = state = (q, (pos.px, pos.py, pos.pz), accel, age)
+        self._last_gyro = (stamp_s, gx, gy, gz)
+        return state
+
+    def last_output(self) -> EstimatorOutput:
+        """The state after the last accepted IMU sample as an :class:`EstimatorOutput` (numpy arrays)."""
+        q, position, accel, age = self._last
+        stamp_s, gx, gy, gz = self._last_gyro
+        pos = self._pos
+        return EstimatorOutput(stamp_s, np.array(q), np.array(position), np.array((pos.vx, pos.vy, pos.vz)),
+                               np.array(accel), np.array((gx, gy, gz)), age)
 
     # ------------------------------------------------------------------ mocap
     def update_mocap(self, stamp_s: float, position_m: Sequence[float] | np.ndarray,
