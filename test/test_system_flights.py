@@ -93,23 +93,20 @@ def test_imu_stops_and_mocap_drops_out_then_recovers(tmp_path):
     assert 'imu_gap' in log or 'mocap' in log, 'the estimator reported the outages'
 
 
-# G of eq 23 for qdrone_payload against the trained qdrone, as MRFT identifies it on the simulator
-# (test/bench/bench_sysid.py: 0.7906 to 0.7923; Table 2 gives 0.7913).
-IDENTIFIED_PAYLOAD_G = 0.791
+# G of eq 23 for qdrone_payload against the trained qdrone (default model's platform_params) with the gains the
+# payload profile flies (K_P 40, K_d 18): Table 2 gives 0.7913.
+TABLE2_PAYLOAD_G = 0.7913
+PAYLOAD_LINEAR = {'k_eq': 0.2337, 't1_s': 0.5794}   # the profile's z channel linearised at hover (= Table 2)
 
 
-def test_payload_platform_with_identified_g_still_detects_the_pull(tmp_path):
-    summary, data, tl = fly(tmp_path, 'demo_handover',
-                            overrides={'feature_node': {'normalisation_g': IDENTIFIED_PAYLOAD_G}})
-    np.testing.assert_allclose(data['features']['normalisation_g'], IDENTIFIED_PAYLOAD_G)
-    ok, why = handover_verdict(tl, max_latency_s=0.5)
-    assert ok, f'with G={IDENTIFIED_PAYLOAD_G}: {why}\n{summary["timeline"]}'
-
-
-def test_identification_run_never_releases_and_the_pull_after_it_does(tmp_path):
-    """The MRFT relay's oscillation looks like pulls to the detector: gripper_node refuses every release
-    while control/override is active (and override_grace_s after); the real pull afterwards hands over."""
+def test_payload_identified_in_flight_sets_g_and_the_pull_hands_over(tmp_path):
+    """qdrone_payload carrying the cup: sysid_node runs MRFT in the flight (the relay on the vehicle), sets G on
+    feature_node through its parameter service; the relay's oscillation looks like pulls to the detector, and
+    gripper_node refuses every release while control/override is active (and override_grace_s after); the
+    real pull afterwards is detected with the identified G and hands over."""
     from std_srvs.srv import Trigger
+
+    from hdi_detector_msgs.msg import ControllerOverride
 
     replies = []
 
@@ -122,13 +119,28 @@ def test_identification_run_never_releases_and_the_pull_after_it_does(tmp_path):
         return 'sysid/start called'
 
     summary, data, tl = fly(tmp_path, 'payload_sysid_pull', extra_nodes=('sysid_node',),
-                            overrides={'sysid_node': {'measurement': 'mocap'}},
+                            overrides={'sysid_node': {'measurement': 'mocap', 'platform_kp': 40.0,
+                                                      'platform_kd': 18.0}},
                             actions=[(t, start_identification) for t in (1.5, 2.0, 2.5, 3.0)])
     assert any(r.success for r in replies), replies
-    assert len(data['control/override']) > 100, 'the relay drove the altitude channel'
-    assert len(data['sysid/result']) == 1, 'the run ended with a result (converged or aborted)'
+    ov = data['control/override']
+    assert len(ov) > 100, 'the relay was requested throughout the run'
+    assert set(np.asarray(ov['mode']).tolist()) == {ControllerOverride.MODE_MRFT}
+    res = data['sysid/result'].messages
+    assert len(res) == 1 and res[0].success, [r.message for r in res]
+    r = res[0]
+    for name, truth in PAYLOAD_LINEAR.items():
+        assert abs(getattr(r, name) / truth - 1) < 0.10, (name, r)
+    assert abs(r.normalisation_g / TABLE2_PAYLOAD_G - 1) < 0.05, r
+    # G reached the feature node through its parameter service, after the run and before the pull.
+    feats = data['features']
+    g = np.asarray(feats['normalisation_g'])
+    assert g[0] == 1.0
+    changed = feats.stamp_s[np.flatnonzero(g != 1.0)]
+    assert changed.size and 10.0 < changed[0] < 17.0, changed[:3]
+    np.testing.assert_allclose(g[feats.stamp_s > changed[0]], r.normalisation_g)
     ok, why = handover_verdict(tl, max_latency_s=0.5)
-    assert ok, f'{why}\n{summary["timeline"]}'
+    assert ok, f'with identified G={r.normalisation_g:.4f}: {why}\n{summary["timeline"]}'
     assert tl.releases_s[0] > 17.0
     log = (tmp_path / 'payload_sysid_pull' / 'logs' / 'gripper_node.log').read_text()
     assert 'refused (controller_override)' in log or not [t for t, c in tl.confirmed if c == Interaction.PULL

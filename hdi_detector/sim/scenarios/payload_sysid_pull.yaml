@@ -1,5 +1,6 @@
 # Carrying the cup (qdrone_payload): hover, an MRFT identification run (started by calling
-# sysid/start at about 1.5 s; at most 10 s of oscillation), then a 4 N pull after G is set.
+# sysid/start at about 1.5 s; 10 s of oscillation, the relay on the vehicle), G set on feature_node
+# at about 12 s, then a 4 N pull at 17 s (after gripper_node's override grace) that hands the cup over.
 name: payload_sysid_pull
 platform: qdrone_payload
 duration_s: 21.0
