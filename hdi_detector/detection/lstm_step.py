@@ -15,9 +15,17 @@ NumpyLstmState = list[tuple[np.ndarray, np.ndarray]]
 """[(h, c)] per layer, each (units,) float32."""
 
 
-def _sigmoid(z: np.ndarray) -> np.ndarray:
-    # tanh form: no overflow warning for large |z|, one ufunc.
-    return 0.5 * (1.0 + np.tanh(0.5 * z))
+_HALF, _ONE, _ZERO = np.float32(0.5), np.float32(1.0), np.float32(0.0)
+"""float32 constants: a Python float operand costs numpy ~2 us per call to convert; the result is the same."""
+
+
+def _sigmoid(z: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """0.5 * (1 + tanh(0.5 z)) (no overflow warning for large |z|), in place into ``out`` when given."""
+    out = np.multiply(z, _HALF, out=out)
+    np.tanh(out, out=out)
+    out += _ONE
+    out *= _HALF
+    return out
 
 
 def supports(model: object) -> str | None:
@@ -53,8 +61,9 @@ class NumpyLstmStep:
         self.dense_b = model.dense.bias.detach().numpy().astype(np.float32)
         self.head_w = model.head.weight.detach().numpy().astype(np.float32)
         self.head_b = model.head.bias.detach().numpy().astype(np.float32)
-        # Preallocated [x; h] input buffers, one per layer.
+        # Preallocated [x; h] input buffers and gate-sigmoid buffers, one per layer.
         self._xh = [np.zeros(w.shape[1], dtype=np.float32) for w, _, _ in self.layers]
+        self._sig = [np.zeros(w.shape[0], dtype=np.float32) for w, _, _ in self.layers]
 
     def zero_state(self) -> NumpyLstmState:
         """All-zero (h, c) per layer (what the torch model starts from)."""
@@ -67,22 +76,23 @@ class NumpyLstmStep:
         u = self.units
         new_state: NumpyLstmState = []
         inp = x
-        for (w, b, n_in), xh, (h, c) in zip(self.layers, self._xh, state):
+        for (w, b, n_in), xh, sig, (h, c) in zip(self.layers, self._xh, self._sig, state):
             xh[:n_in] = inp
             xh[n_in:] = h
             g = w @ xh
             g += b
-            i = _sigmoid(g[:u])
-            f = _sigmoid(g[u:2 * u])
+            # The sigmoid of all four gates in one pass (elementwise: the same numbers as gate by gate); the
+            # cell candidate (gate g) takes tanh instead.
+            _sigmoid(g, out=sig)
+            i, f, o = sig[:u], sig[u:2 * u], sig[3 * u:]
             cand = np.tanh(g[2 * u:3 * u])
-            o = _sigmoid(g[3 * u:])
             c = f * c + i * cand
             h = o * np.tanh(c)
             new_state.append((h, c))
             inp = h
         z = self.dense_w @ inp
         z += self.dense_b
-        np.maximum(z, 0.0, out=z)
+        np.maximum(z, _ZERO, out=z)
         logits = self.head_w @ z
         logits += self.head_b
         return logits, new_state
