@@ -2,6 +2,7 @@
 
     ros2 run hdi_detector bringup --platform qdrone            # on a vehicle: onboard nodes only
     ros2 run hdi_detector bringup --platform qdrone --sim      # with sim_node and a simulated AX-12A
+    ros2 run hdi_detector bringup --platform qdrone --fifo-priority 50   # detection chain under SCHED_FIFO
 
 Each node is its own process, with the platform's parameter file ``config/<platform>.yaml``
 (on a real install the launch file ``launch/hdi_bringup.launch.py`` does the same).
@@ -11,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import signal
 import sys
 import time
@@ -19,6 +21,7 @@ from pathlib import Path
 from hdi_detector.system.processes import NodeSpec, ProcessGroup, wait_for
 
 ONBOARD_NODES = ('estimator_node', 'feature_node', 'detector_node', 'gripper_node')
+DETECTION_CHAIN = ('estimator_node', 'feature_node', 'detector_node')
 
 
 def config_dir() -> Path:
@@ -45,15 +48,33 @@ def platform_params_file(platform: str) -> Path:
     return path
 
 
+def fifo_prefix(priority: int) -> list[str]:
+    """``chrt -f <priority>`` (SCHED_FIFO) as a command prefix; [] for priority 0. ValueError when the
+    priority is out of range or this process may not use it (not root, no CAP_SYS_NICE / rtprio limit)."""
+    if priority == 0:
+        return []
+    lo, hi = os.sched_get_priority_min(os.SCHED_FIFO), os.sched_get_priority_max(os.SCHED_FIFO)
+    if not lo <= priority <= hi:
+        raise ValueError(f'SCHED_FIFO priority must be in [{lo}, {hi}], got {priority}')
+    soft, _ = resource.getrlimit(resource.RLIMIT_RTPRIO)
+    if os.geteuid() != 0 and soft < priority:
+        raise ValueError(f'SCHED_FIFO priority {priority} needs root or an rtprio limit >= {priority} '
+                         f'(now {soft}; see /etc/security/limits.conf)')
+    return ['chrt', '-f', str(priority)]
+
+
 def onboard_specs(platform: str, use_sim_time: bool, overrides: dict[str, dict[str, object]] | None = None,
-                  nodes: tuple[str, ...] = ONBOARD_NODES) -> list[NodeSpec]:
-    """NodeSpecs of the onboard nodes with the platform's parameter file and per-node overrides."""
+                  nodes: tuple[str, ...] = ONBOARD_NODES, fifo_priority: int = 0) -> list[NodeSpec]:
+    """NodeSpecs of the onboard nodes with the platform's parameter file and per-node overrides;
+    ``fifo_priority`` > 0 runs the detection chain under SCHED_FIFO (see ``fifo_prefix``)."""
     params_file = platform_params_file(platform)
     overrides = overrides or {}
+    prefix = fifo_prefix(fifo_priority)
     specs = []
     for name in nodes:
         params = {'use_sim_time': use_sim_time, **overrides.get(name, {})}
-        specs.append(NodeSpec(name=name, executable=name, params=params, params_files=[params_file]))
+        specs.append(NodeSpec(name=name, executable=name, params=params, params_files=[params_file],
+                              prefix=prefix if name in DETECTION_CHAIN else []))
     return specs
 
 
@@ -78,7 +99,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--real-time-factor', type=float, default=1.0)
     parser.add_argument('--with-sysid', action='store_true', help='also start sysid_node')
     parser.add_argument('--log-dir', type=Path, default=Path('out/bringup'))
+    parser.add_argument('--fifo-priority', type=int, default=0,
+                        help='> 0: run estimator, feature and detector nodes under SCHED_FIFO at this priority '
+                             '(chrt -f; root or an rtprio limit): a bounded latency tail on a busy computer')
     args = parser.parse_args(argv)
+    try:
+        fifo_prefix(args.fifo_priority)
+    except ValueError as exc:
+        parser.error(str(exc))
     nodes = ONBOARD_NODES + (('sysid_node',) if args.with_sysid else ())
     servo_link = args.log_dir.resolve() / 'ax12'
     overrides = {'gripper_node': {'port': str(servo_link)}} if args.sim else {}
@@ -87,7 +115,8 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, lambda *_: stop.update(flag=True))
     try:
         specs = (sim_specs(args.platform, args.scenario, args.real_time_factor, servo_link) if args.sim else [])
-        for spec in specs + onboard_specs(args.platform, use_sim_time=args.sim, overrides=overrides, nodes=nodes):
+        for spec in specs + onboard_specs(args.platform, use_sim_time=args.sim, overrides=overrides, nodes=nodes,
+                                          fifo_priority=args.fifo_priority):
             group.start(spec)
             if spec.name == 'ax12_sim':
                 wait_for(servo_link.exists, 10.0)

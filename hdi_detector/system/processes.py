@@ -56,10 +56,12 @@ class NodeSpec:
     params_files: list[Path] = field(default_factory=list)
     extra_args: list[str] = field(default_factory=list)
     ros_args: bool = True
+    prefix: list[str] = field(default_factory=list)
+    """Command prefix, as launch_ros Node's ``prefix`` (e.g. ``['chrt', '-f', '50']`` for SCHED_FIFO)."""
 
     def argv(self) -> list[str]:
         """The command line."""
-        argv = [executable(self.executable), *self.extra_args]
+        argv = [*self.prefix, executable(self.executable), *self.extra_args]
         if self.ros_args:
             argv += ['--ros-args']
             for f in self.params_files:

@@ -2,6 +2,7 @@
 
     .venv/bin/python test/bench/bench_detection.py step            # per-step cost, one core
     .venv/bin/python test/bench/bench_detection.py e2e             # imu/data_raw -> detection, 3 node processes
+    .venv/bin/python test/bench/bench_detection.py e2e --state-rate --io-loop both --fifo 50   # the README's
     .venv/bin/python test/bench/bench_detection.py features        # features -> detection (detector hop only)
     .venv/bin/python test/bench/bench_detection.py callbacks       # each node's callback CPU per message
     .venv/bin/python test/bench/bench_detection.py rclpy_cost      # CPU per message of an empty rclpy callback
@@ -267,8 +268,12 @@ def _cpu_s(pid: int) -> float:
 
 def bench_e2e(mode: str, duration_s: float, warmup_s: float, artifact_path: str | None, keep_logs: bool,
               split: bool = False, imu_rate_hz: float = IMU_RATE_HZ, feature_queue_depth: int = 0,
-              state_rate_hz: float = 0.0) -> dict:
-    """Run the nodes + publisher as separate processes; measure publish -> Detection receipt latency."""
+              state_rate_hz: float = 0.0, fifo_priority: int = 0, io_loop: str = 'waitset') -> dict:
+    """Run the nodes + publisher as separate processes; measure publish -> Detection receipt latency.
+
+    ``fifo_priority`` > 0 runs every process of the measurement (nodes, publisher, this listener) under
+    SCHED_FIFO at that priority (``chrt -f``, needs root or CAP_SYS_NICE), as a real-time deployment would
+    run the detection chain; 0 = the normal scheduler."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import qos_profile_sensor_data
@@ -291,21 +296,29 @@ def bench_e2e(mode: str, duration_s: float, warmup_s: float, artifact_path: str 
     if not math.isclose(art.feature_rate_hz, RATE_HZ):
         raise SystemExit(f'{artifact_path} is at {art.feature_rate_hz:g} Hz; this benchmark needs {RATE_HZ:g} Hz')
     a = art.model.architecture()
-    print(f'== end to end ({mode}{f", IMU at {imu_rate_hz:g} Hz, estimator state_rate_hz {state_rate_hz:g}" if mode == "e2e" else ""}), {duration_s:g} s, model {a["layers"]}x{a["units"]} at {RATE_HZ:g} Hz, '
+    sched = f'SCHED_FIFO {fifo_priority}' if fifo_priority > 0 else 'normal scheduler'
+    print(f'== end to end ({mode}{f", IMU at {imu_rate_hz:g} Hz, estimator state_rate_hz {state_rate_hz:g}" if mode == "e2e" else ""}, io_loop {io_loop}, {sched}), {duration_s:g} s, model {a["layers"]}x{a["units"]} at {RATE_HZ:g} Hz, '
           f'feature set {art.feature_set}, ROS_DOMAIN_ID {domain}, load average {os.getloadavg()}')
 
+    prefix = ['chrt', '-f', str(fifo_priority)] if fifo_priority > 0 else []
+    if fifo_priority > 0:
+        # This listener too, before rclpy.init so the DDS threads it starts inherit the policy.
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(fifo_priority))
     specs = []
     if mode == 'e2e':
-        specs.append(NodeSpec('estimator_node', 'estimator_node', params={'state_rate_hz': float(state_rate_hz)}))
+        specs.append(NodeSpec('estimator_node', 'estimator_node', params={
+            'state_rate_hz': float(state_rate_hz), 'io_loop': io_loop}, prefix=prefix))
         if feature_queue_depth:
             # Diagnosis only: the same feature node with a shallower input queue (drops instead of queueing).
             code = ('import sys, hdi_detector.nodes.feature_node as f; '
                     f'f.INPUT_QOS.depth = {int(feature_queue_depth)}; sys.exit(f.main())')
-            specs.append(NodeSpec('feature_node', 'python', params={'model_path': artifact_path},
-                                  extra_args=['-c', code]))
+            specs.append(NodeSpec('feature_node', 'python', params={'model_path': artifact_path, 'io_loop': io_loop},
+                                  extra_args=['-c', code], prefix=prefix))
         else:
-            specs.append(NodeSpec('feature_node', 'feature_node', params={'model_path': artifact_path}))
-    specs.append(NodeSpec('detector_node', 'detector_node', params={'model_path': artifact_path}))
+            specs.append(NodeSpec('feature_node', 'feature_node', params={
+                'model_path': artifact_path, 'io_loop': io_loop}, prefix=prefix))
+    specs.append(NodeSpec('detector_node', 'detector_node', params={'model_path': artifact_path, 'io_loop': io_loop},
+                          prefix=prefix))
 
     rclpy.init()
     node = rclpy.create_node('bench_detection_listener')
@@ -340,7 +353,7 @@ def bench_e2e(mode: str, duration_s: float, warmup_s: float, artifact_path: str 
         if not ok or group.dead():
             raise SystemExit(f'nodes did not come up: {group.dead()}\n' +
                              '\n'.join(group.log_text(s.name)[-2000:] for s in specs))
-        pub = subprocess.Popen([sys.executable, __file__, '_publisher', '--out', str(out_npz),
+        pub = subprocess.Popen([*prefix, sys.executable, __file__, '_publisher', '--out', str(out_npz),
                                 '--duration', str(duration_s), '--pub-mode', mode, '--imu-rate', str(imu_rate_hz)],
                                env=loopback_env(domain), stdout=sys.stdout, stderr=sys.stderr)
         cpu0 = {s.name: _cpu_s(group.procs[s.name].pid) for s in specs}
@@ -617,6 +630,11 @@ def main() -> None:
     ap.add_argument('--nice', type=int, default=0,
                     help='niceness increment for this run and its child processes (negative needs root): on a '
                          'shared machine, -10 gives the pipeline the priority it has on a vehicle')
+    ap.add_argument('--fifo', type=int, default=0, metavar='PRIORITY',
+                    help='e2e: run the nodes, the publisher and the listener under SCHED_FIFO at this priority '
+                         '(chrt -f; needs root), as on a real-time vehicle; 0 = normal scheduler')
+    ap.add_argument('--io-loop', choices=['waitset', 'executor', 'both'], default='waitset',
+                    help="e2e: the nodes' receive loop (hdi_detector.nodes.sensor_loop); both = each, same run")
     ap.add_argument('--json', default=None, help='write the figures to this file')
     ap.add_argument('--imu-rate', type=float, default=IMU_RATE_HZ,
                     help='imu/data_raw rate [Hz] for e2e (a multiple of 250; the target is stated at 1000)')
@@ -647,15 +665,19 @@ def main() -> None:
         results['rclpy_cost'] = bench_rclpy_cost(min(args.duration, 10.0))
     if args.what in ('callbacks', 'all'):
         results['callbacks'] = bench_callbacks(4000, args.artifact)
+    loops = ['executor', 'waitset'] if args.io_loop == 'both' else [args.io_loop]
     for mode in ('features', 'e2e'):
-        if args.what in (mode, 'all'):
-            results[mode] = bench_e2e(mode, args.duration, args.warmup, args.artifact, args.keep_logs, args.split,
-                                      args.imu_rate, args.feature_queue_depth)
-            if mode == 'e2e' and args.state_rate:
-                # The same graph with the estimator's state decimated to the feature rate, in the same run.
-                results['e2e_state_rate'] = bench_e2e(mode, args.duration, args.warmup, args.artifact, args.keep_logs,
-                                                      args.split, args.imu_rate, args.feature_queue_depth,
-                                                      state_rate_hz=RATE_HZ)
+        if args.what not in (mode, 'all'):
+            continue
+        # The same graph with the estimator's state decimated to the feature rate, and/or with the other
+        # receive loop, in the same run.
+        rates = [0.0, RATE_HZ] if mode == 'e2e' and args.state_rate else [0.0]
+        for loop in loops:
+            for rate in rates:
+                key = mode + ('_state_rate' if rate else '') + (f'_{loop}' if len(loops) > 1 else '')
+                results[key] = bench_e2e(mode, args.duration, args.warmup, args.artifact, args.keep_logs, args.split,
+                                         args.imu_rate, args.feature_queue_depth, state_rate_hz=rate,
+                                         fifo_priority=args.fifo, io_loop=loop)
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2) + '\n')
 
