@@ -5,7 +5,8 @@ Format (``FORMAT_VERSION`` 1): ``torch.save`` of a plain dict, loadable with ``w
 
     {'format': 'hdi_detector.lstm_artifact', 'format_version': 1,
      'architecture': {n_features, n_classes, layers, units, dense_units, dropout},
-     'state_dict': {name: tensor},                      # HdiLstm weights
+                     # or {'ensemble': [such dicts]} for an HdiEnsemble (probabilities of seeds averaged)
+     'state_dict': {name: tensor},                      # HdiLstm (or HdiEnsemble) weights
      'meta': {feature_names: [str], feature_set: str, feature_rate_hz: float,
               norm_mean: [float], norm_std: [float],    # z-score statistics of the training set
               class_names: [str],                       # index -> Interaction label ("none", "pull", ...)
@@ -29,7 +30,7 @@ import torch
 
 from hdi_detector.features.definitions import ALL_FEATURES, FEATURE_SETS
 from hdi_detector.interactions import CLASS_NAMES
-from hdi_detector.learning.model import HdiLstm
+from hdi_detector.learning.model import HdiEnsemble, HdiLstm
 
 ARTIFACT_FORMAT = 'hdi_detector.lstm_artifact'
 FORMAT_VERSION = 1
@@ -124,7 +125,7 @@ class ArtifactMeta:
 class Artifact:
     """A loaded model (eval mode, CPU, float32) with its metadata; ``path`` is where it came from."""
 
-    model: HdiLstm
+    model: HdiLstm | HdiEnsemble
     meta: ArtifactMeta
     path: Path | None = None
 
@@ -180,7 +181,7 @@ class Artifact:
         return torch.softmax(logits[0], dim=-1).numpy().astype(np.float64)
 
 
-def save_artifact(path: str | Path, model: HdiLstm, meta: ArtifactMeta, write_json: bool = True) -> Path:
+def save_artifact(path: str | Path, model: HdiLstm | HdiEnsemble, meta: ArtifactMeta, write_json: bool = True) -> Path:
     """Write ``model`` + ``meta`` to ``path`` (``.pt``) and a JSON side-car; returns the path."""
     meta.validate()
     if model.n_features != len(meta.feature_names) or model.n_classes != len(meta.class_names):
@@ -205,6 +206,13 @@ def save_artifact(path: str | Path, model: HdiLstm, meta: ArtifactMeta, write_js
     return path
 
 
+def _lstm_from(arch: dict) -> HdiLstm:
+    """An (untrained) HdiLstm of the stored architecture."""
+    return HdiLstm(n_features=int(arch['n_features']), n_classes=int(arch['n_classes']),
+                   layers=int(arch['layers']), units=int(arch['units']),
+                   dense_units=int(arch['dense_units']), dropout=float(arch.get('dropout', 0.0)))
+
+
 def load_artifact(path: str | Path | None = None) -> Artifact:
     """Load and validate an artifact (``None`` or ``''``: the shipped default); ArtifactError on any problem."""
     path = DEFAULT_ARTIFACT_PATH if path in (None, '') else Path(path)
@@ -222,9 +230,8 @@ def load_artifact(path: str | Path | None = None) -> Artifact:
     try:
         meta = ArtifactMeta.from_dict(blob['meta'])
         arch = dict(blob['architecture'])
-        model = HdiLstm(n_features=int(arch['n_features']), n_classes=int(arch['n_classes']),
-                        layers=int(arch['layers']), units=int(arch['units']),
-                        dense_units=int(arch['dense_units']), dropout=float(arch.get('dropout', 0.0)))
+        model = (HdiEnsemble([_lstm_from(dict(a)) for a in arch['ensemble']]) if 'ensemble' in arch
+                 else _lstm_from(arch))
     except ArtifactError as exc:
         raise ArtifactError(f'{path}: {exc}') from None
     except (KeyError, TypeError, ValueError) as exc:

@@ -205,3 +205,85 @@ def mirror_yaw(table: FeatureTable) -> FeatureTable:
         v[:, i], v[:, j] = mi + (table.values[:, j] - mj), mj + (table.values[:, i] - mi)
     return FeatureTable(t_s=table.t_s.copy(), names=names, values=v, labels=table.labels.copy(),
                         class_names=table.class_names, source=table.source + '[mirrored]', info=dict(table.info))
+
+
+def boundary_mask(labels: np.ndarray, onset_steps: int, offset_steps: int) -> np.ndarray:
+    """Loss mask (T,) of 0/1: 0 for the first ``onset_steps`` of every event and the first ``offset_steps``
+    after it ends, 1 elsewhere.
+
+    The labels mark when the person's hand acts; the vehicle's sensors and motors answer 0.05 to 0.3 s
+    later, and the motor split falls back before the label ends. A causal model cannot know those steps,
+    so training on them only teaches it to fire on noise. They still count in every evaluation.
+    """
+    labels = np.asarray(labels)
+    keep = np.ones(len(labels), np.int64)
+    change = np.flatnonzero(labels[1:] != labels[:-1]) + 1
+    for k in change:
+        if labels[k] != 0 and onset_steps > 0:  # an event starts (from none or from another class)
+            keep[k:k + onset_steps] = 0
+        if labels[k - 1] != 0 and offset_steps > 0:  # an event ends
+            keep[k:k + offset_steps] = 0
+    if len(labels) and labels[0] != 0 and onset_steps > 0:
+        keep[:onset_steps] = 0
+    return keep
+
+
+def time_warp(x: np.ndarray, y: np.ndarray, factor: float) -> tuple[np.ndarray, np.ndarray]:
+    """The sequence played ``factor`` times faster (linear interpolation of x (T, F); y (T, ...) nearest).
+
+    Augmentation: people twist faster or slower than the few recorded twists. factor 1 returns copies.
+    """
+    if not factor > 0.0:
+        raise ValueError(f'time-warp factor must be > 0, got {factor}')
+    t = len(x)
+    n = max(1, int(np.floor((t - 1) / factor)) + 1)
+    pos = np.arange(n) * factor
+    i0 = np.minimum(np.floor(pos).astype(np.int64), t - 1)
+    i1 = np.minimum(i0 + 1, t - 1)
+    w = (pos - i0)[:, None]
+    xw = (x[i0] * (1.0 - w) + x[i1] * w).astype(x.dtype, copy=False)
+    return xw, y[np.minimum(np.rint(pos).astype(np.int64), t - 1)]
+
+
+def jitter_windows(xb: np.ndarray, rng: np.random.Generator, noise_std: float = 0.0,
+                   scale_jitter: float = 0.0) -> np.ndarray:
+    """Augmented copy of z-scored windows (N, W, F): gain in [1 - a, 1 + a] per window and feature about the
+    window's median, then Gaussian noise of ``noise_std`` (z units). Both 0: ``xb`` itself.
+
+    The gain stands for another vehicle, trim or person (stronger/weaker twists, other motor responses)
+    while keeping each feature's level; the noise for sensor noise the five flights under-sample.
+    """
+    if noise_std <= 0.0 and scale_jitter <= 0.0:
+        return xb
+    out = xb.astype(np.float32, copy=True)
+    if scale_jitter > 0.0:
+        med = np.median(out, axis=1, keepdims=True)
+        gain = rng.uniform(1.0 - scale_jitter, 1.0 + scale_jitter, (out.shape[0], 1, out.shape[2]))
+        out = med + (out - med) * gain.astype(np.float32)
+    if noise_std > 0.0:
+        out = out + rng.normal(0.0, noise_std, out.shape).astype(np.float32)
+    return out
+
+
+def gap_starts(t_s: np.ndarray, max_gap_s: float) -> np.ndarray:
+    """Indices where a new continuous segment starts (0 first): after every step more than ``max_gap_s``
+    after its predecessor. ``max_gap_s`` <= 0: one segment."""
+    t_s = np.asarray(t_s, dtype=np.float64)
+    if max_gap_s <= 0.0 or len(t_s) < 2:
+        return np.zeros(1 if len(t_s) else 0, np.int64)
+    return np.r_[0, np.flatnonzero(np.diff(t_s) > max_gap_s) + 1].astype(np.int64)
+
+
+def split_at_gaps(table: FeatureTable, max_gap_s: float) -> list[FeatureTable]:
+    """The flight's continuous segments: a new one after every gap longer than ``max_gap_s``.
+
+    The streaming detector resets its LSTM state after such a gap (``max_gap_s``, 0.1 s by default), so
+    training windows should not run across one, and evaluation should restart there as the detector does.
+    """
+    starts = gap_starts(table.t_s, max_gap_s)
+    if len(starts) <= 1:
+        return [table]
+    ends = np.r_[starts[1:], len(table)]
+    return [FeatureTable(t_s=table.t_s[a:b], names=table.names, values=table.values[a:b], labels=table.labels[a:b],
+                         class_names=table.class_names, source=f'{table.source}[seg{k}]', info=dict(table.info))
+            for k, (a, b) in enumerate(zip(starts, ends))]

@@ -40,11 +40,12 @@ def to_interaction(idx: np.ndarray, class_names: Sequence[str]) -> np.ndarray:
 
 def evaluate_flight(model: HdiLstm, mean: np.ndarray, std: np.ndarray, names: Sequence[str],
                     class_names: Sequence[str], table: FeatureTable, rate_hz: float, n: int,
-                    tolerance_s: float = 0.5) -> FlightEval:
-    """Run the model over one flight from a zero state (what the streaming detector computes)."""
+                    tolerance_s: float = 0.5, max_gap_s: float = 0.0) -> FlightEval:
+    """Run the model over one flight from a zero state (what the streaming detector computes); with
+    ``max_gap_s`` > 0 the state restarts after every longer gap in the steps, as the detector's does."""
     table = at_rate([table], rate_hz)[0]
     class_names = tuple(class_names)
-    probs = predict_proba(model, mean, std, table.select(names))
+    probs = predict_proba(model, mean, std, table.select(names), table.t_s, max_gap_s)
     pred_idx = probs.argmax(1)
     true_idx = class_index(table.labels, class_names)
     acc, bacc = accuracies(true_idx, pred_idx, len(class_names))

@@ -3,7 +3,10 @@
 For each flight k: the other flights are the training data; the last ``val_fraction`` of each of them is
 the inner validation set (so every kind of flight, with and without twists, is in both), a search of
 ``n_trials`` (possibly reduced) picks a network by validation accuracy and the confirmation n by
-validation events; flight k, never seen, is then evaluated.
+validation events; flight k, never seen, is then evaluated. Optionally the fold's model is an ensemble
+of ``members`` seeds (probabilities averaged) and, with ``refit``, every member is retrained on the whole
+training flights (tails included) for the epochs its early stopping chose on the tails. Everything is
+chosen inside the fold: flight k is used only for the final evaluation.
 """
 from __future__ import annotations
 
@@ -17,7 +20,8 @@ from hdi_detector.learning.dataset import FeatureTable
 from hdi_detector.learning.evaluation import FlightEval, choose_confirmation, evaluate_flight, pooled
 from hdi_detector.learning.search import SearchSpace, best_config, run_search
 from hdi_detector.learning.sources import split_tail
-from hdi_detector.learning.train import TrainConfig, TrainResult, fit
+from hdi_detector.learning.train import (TrainConfig, TrainResult, calibrate_prior, fit, fit_ensemble,
+                                        refit as refit_result, shift_prior)
 
 
 @dataclass
@@ -42,8 +46,8 @@ def choose_n(res: TrainResult, val: Sequence[FeatureTable], latency_budget_s: di
     """The confirmation n of a trained network, chosen on the validation flights (see choose_confirmation)."""
     rate = res.config.rate_hz
     def at_n(n: int):
-        evs = [evaluate_flight(res.model, res.norm_mean, res.norm_std, res.names, res.class_names, t, rate, n)
-               for t in val]
+        evs = [evaluate_flight(res.model, res.norm_mean, res.norm_std, res.names, res.class_names, t, rate, n,
+                               max_gap_s=res.config.max_gap_s) for t in val]
         return pooled(evs)[3]
     n, _ = choose_confirmation(at_n, confirmation_candidates(rate), latency_budget_s)
     return n
@@ -51,15 +55,28 @@ def choose_n(res: TrainResult, val: Sequence[FeatureTable], latency_budget_s: di
 
 def fit_and_confirm(cfg: TrainConfig, train: Sequence[FeatureTable], val: Sequence[FeatureTable],
                     class_names: Sequence[str], latency_budget_s: dict[str, float] | None = None,
-                    ) -> tuple[TrainResult, int]:
-    """Train one network and choose its confirmation n on the validation flights."""
-    res = fit(cfg, train, val, class_names=class_names)
-    return res, choose_n(res, val, latency_budget_s)
+                    members: int = 1, refit_on: Sequence[FeatureTable] | None = None,
+                    calibrate: bool = False) -> tuple[TrainResult, int]:
+    """Train one network (or an ensemble of ``members`` seeds), optionally calibrate its class prior
+    (``calibrate_prior``), and choose its confirmation n, all on the validation flights; with
+    ``refit_on``, the returned model is then retrained on those flights (the chosen prior shift kept)."""
+    res = fit_ensemble(cfg, train, val, class_names=class_names, members=members) if members > 1 \
+        else fit(cfg, train, val, class_names=class_names)
+    if calibrate:
+        res = calibrate_prior(res, val)
+    n = choose_n(res, val, latency_budget_s)
+    if refit_on is not None:
+        gamma = res.prior_shift
+        res = refit_result(res, refit_on)
+        if gamma:
+            res = shift_prior(res, gamma)
+    return res, n
 
 
 def leave_one_flight_out(tables: Sequence[FeatureTable], base: TrainConfig, class_names: Sequence[str],
                          n_trials: int, space: SearchSpace | None, storage_dir: Path | None,
-                         val_fraction: float = 0.3, log=print) -> list[FoldResult]:
+                         val_fraction: float = 0.3, log=print, members: int = 1,
+                         refit: bool = False, calibrate: bool = False) -> list[FoldResult]:
     """Run the folds; ``n_trials`` 0 trains ``base`` as is (no search)."""
     folds = []
     for k, held in enumerate(tables):
@@ -74,15 +91,18 @@ def leave_one_flight_out(tables: Sequence[FeatureTable], base: TrainConfig, clas
                                study_name=f'loo_fold{k}', n_trials=n_trials, space=space,
                                class_names=class_names, show_progress=False)
             cfg = best_config(study)
-        res, n = fit_and_confirm(cfg, train, val, class_names)
+        full = [t for i, t in enumerate(tables) if i != k]
+        res, n = fit_and_confirm(cfg, train, val, class_names, members=members, refit_on=full if refit else None,
+                                 calibrate=calibrate)
         ev = evaluate_flight(res.model, res.norm_mean, res.norm_std, res.names, res.class_names, held,
-                             cfg.rate_hz, n)
+                             cfg.rate_hz, n, max_gap_s=cfg.max_gap_s)
         fold = FoldResult(Path(held.source).name, dataclasses.replace(cfg), n, ev, time.perf_counter() - t0,
                           res.val_accuracy)
         per = ev.events.per_class()
         log(f'fold {k} ({fold.held_out}): acc {ev.accuracy:.4f} | n={n} | '
             + ' '.join(f'{c}: {m["detected"]}/{m["events"]} false {m["false_events"]}' for c, m in per.items())
             + f' | {cfg.feature_set} L{cfg.layers} U{cfg.units} {cfg.optimizer} lr {cfg.lr:.2g} '
-            f'| {fold.search_time_s:.0f} s')
+            + (f'prior shift {res.prior_shift:+.2f} ' if calibrate else '')
+            + f'| {fold.search_time_s:.0f} s')
         folds.append(fold)
     return folds

@@ -57,3 +57,43 @@ class HdiLstm(nn.Module):
         shape = (self.layers, batch, self.units)
         p = next(self.parameters())
         return torch.zeros(shape, dtype=p.dtype, device=p.device), torch.zeros(shape, dtype=p.dtype, device=p.device)
+
+
+EnsembleState = tuple[LstmState, ...]
+"""One (h, c) per member."""
+
+
+class HdiEnsemble(nn.Module):
+    """Several HdiLstm (same inputs and classes, e.g. seeds) run side by side; their probabilities averaged.
+
+    ``forward(x, state=None) -> (logits, state)`` like HdiLstm, so it streams the same way (the state is a
+    tuple of the members' states); the logits are log(mean of the members' softmax), so softmax(logits)
+    is the averaged probability. Averaging seeds cuts the variance of a network trained on few flights.
+    """
+
+    def __init__(self, members: list[HdiLstm]) -> None:
+        super().__init__()
+        if not members:
+            raise ValueError('an ensemble needs at least one member')
+        if len({(m.n_features, m.n_classes) for m in members}) != 1:
+            raise ValueError('ensemble members must share n_features and n_classes')
+        self.members = nn.ModuleList(members)
+        self.n_features = members[0].n_features
+        self.n_classes = members[0].n_classes
+
+    def architecture(self) -> dict[str, list[dict[str, int | float]]]:
+        """{'ensemble': [each member's HdiLstm.architecture()]} (stored in the artifact)."""
+        return {'ensemble': [m.architecture() for m in self.members]}
+
+    def forward(self, x: torch.Tensor, state: EnsembleState | None = None) -> tuple[torch.Tensor, EnsembleState]:
+        """Log of the mean member probability per step (batch, time, n_classes) and the members' states."""
+        states = state if state is not None else (None,) * len(self.members)
+        if len(states) != len(self.members):
+            raise ValueError(f'ensemble state has {len(states)} entries for {len(self.members)} members')
+        probs, new = None, []
+        for m, s in zip(self.members, states):
+            logits, s2 = m(x, s)
+            p = torch.softmax(logits, dim=-1)
+            probs = p if probs is None else probs + p
+            new.append(s2)
+        return torch.log((probs / len(self.members)).clamp_min(1e-12)), tuple(new)

@@ -5,6 +5,8 @@ Examples::
     train /work/shared/real_flights --out twist.pt                 # 55 trials, sqlite study next to twist.pt
     train bags/ --storage postgresql://host/db --study-name hdi    # join a study shared across machines
     train /work/shared/real_flights --loo --trials 8 --report loo/  # leave-one-flight-out figure
+    train /work/shared/real_flights --loo --trials 0 --recipe real-twist --report loo/   # the tuned recipe
+    train /work/shared/real_flights --paper-split --trials 0 --recipe real-twist         # the paper's split
 """
 from __future__ import annotations
 
@@ -46,12 +48,34 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--onset-s', type=float, default=0.0, help='early part of each event weighted more ...')
     p.add_argument('--onset-boost', type=float, default=0.0, help='... by (1 + this) in the loss')
     p.add_argument('--no-mirror', action='store_true', help='do not add yaw-mirrored copies of training flights')
-    p.add_argument('--objective', choices=('accuracy', 'balanced_accuracy'), default='accuracy')
-    p.add_argument('--feature-sets', default=','.join(PAPER_SETS), help='comma list (add six_ez for bags)')
-    p.add_argument('--layers', default=','.join(map(str, LAYERS)))
-    p.add_argument('--units', default=','.join(map(str, UNITS)))
-    p.add_argument('--optimizers', default=','.join(OPTIMIZERS))
-    p.add_argument('--lr', default='3e-4,3e-3', help='log-uniform range "lo,hi" or one value')
+    p.add_argument('--objective', choices=('accuracy', 'balanced_accuracy'), default=None,
+                   help='validation figure that selects (default accuracy; the recipe: balanced_accuracy)')
+    g = p.add_argument_group('regularisation, augmentation, label handling (defaults off; --recipe sets them)')
+    g.add_argument('--recipe', choices=sorted(RECIPES), default=None,
+                   help='preset of the options below (and of --lr/--optimizers/--units/--layers/--feature-sets '
+                        'when those are not given); explicit options win')
+    g.add_argument('--ensemble', type=int, default=None, help='networks per model (seeds), probabilities averaged')
+    g.add_argument('--refit', action='store_true', default=None,
+                   help='retrain the chosen network(s) on training + validation data for the chosen epochs')
+    g.add_argument('--noise-std', type=float, default=None, help='Gaussian noise on training windows (z units)')
+    g.add_argument('--scale-jitter', type=float, default=None, help='per-window feature gain in [1-a, 1+a]')
+    g.add_argument('--time-warp', type=float, default=None, help='training flights replayed at speed [1-a, 1+a]')
+    g.add_argument('--ignore-onset-s', type=float, default=None, help='first seconds of each event out of the loss')
+    g.add_argument('--ignore-offset-s', type=float, default=None, help='first seconds after each event out of the loss')
+    g.add_argument('--weight-decay', type=float, default=None)
+    g.add_argument('--dropout', type=float, default=None, help='between stacked LSTM layers')
+    g.add_argument('--max-gap-s', type=float, default=None,
+                   help='cut flights at gaps longer than this (the detector resets its state there; its default '
+                        'is 0.1 s): no training window spans one, evaluation restarts after one (default 0: off)')
+    p.add_argument('--paper-split', action='store_true',
+                   help="the paper's protocol instead: windows of all flights shuffled, 50/25/25 %% train/val/test")
+    p.add_argument('--paper-window-s', type=float, default=0.25, help="its window (the authors': 0.25 s)")
+    p.add_argument('--feature-sets', default=None, help='comma list (add six_ez for bags); default: '
+                   + ','.join(PAPER_SETS))
+    p.add_argument('--layers', default=None, help='comma list; default: ' + ','.join(map(str, LAYERS)))
+    p.add_argument('--units', default=None, help='comma list; default: ' + ','.join(map(str, UNITS)))
+    p.add_argument('--optimizers', default=None, help='comma list; default: ' + ','.join(OPTIMIZERS))
+    p.add_argument('--lr', default=None, help='log-uniform range "lo,hi" or one value (default 3e-4,3e-3)')
     p.add_argument('--confirmation-steps', type=int, default=0, help='n (0: choose on validation)')
     p.add_argument('--pull-latency-budget-s', type=float, default=0.3,
                    help='choosing n, a pull confirmed later than this after onset counts as missed')
@@ -70,6 +94,29 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+DEFAULTS = {'feature_sets': ','.join(PAPER_SETS), 'layers': ','.join(map(str, LAYERS)),
+            'units': ','.join(map(str, UNITS)), 'optimizers': ','.join(OPTIMIZERS), 'lr': '3e-4,3e-3',
+            'objective': 'accuracy', 'ensemble': 1, 'refit': False, 'noise_std': 0.0, 'scale_jitter': 0.0,
+            'time_warp': 0.0, 'ignore_onset_s': 0.0, 'ignore_offset_s': 0.0, 'weight_decay': 0.0, 'dropout': 0.0,
+            'max_gap_s': 0.0}
+RECIPES: dict[str, dict] = {
+    # Chosen by leave-one-flight-out on the five real QDrone twist flights with every choice made inside
+    # the folds (see README, "Real QDrone flights"); the first value of each list is the network trained
+    # when --trials 0.
+    'real-twist': {'feature_sets': 'six', 'layers': '1', 'units': '100', 'optimizers': 'adam', 'lr': '2e-3',
+                   'objective': 'balanced_accuracy', 'ensemble': 5},
+}
+
+
+def resolve(args) -> argparse.Namespace:
+    """Fill the options left unset from ``--recipe`` (if any), then from DEFAULTS."""
+    recipe = RECIPES.get(args.recipe or '', {})
+    for key, value in DEFAULTS.items():
+        if getattr(args, key) is None:
+            setattr(args, key, recipe.get(key, value))
+    return args
+
+
 def _space(args) -> SearchSpace:
     lr = [float(v) for v in args.lr.split(',')]
     return SearchSpace(layers=[int(v) for v in args.layers.split(',')], units=[int(v) for v in args.units.split(',')],
@@ -81,14 +128,19 @@ def _base(args) -> TrainConfig:
     sets = args.feature_sets.split(',')
     return TrainConfig(feature_set=sets[-1], rate_hz=args.rate_hz, epochs=args.epochs, patience=args.patience,
                        window_s=args.window_s, stride_s=args.stride_s, batch_size=args.batch_size,
-                       weight_power=args.weight_power, mirror=not args.no_mirror, onset_s=args.onset_s, onset_boost=args.onset_boost, objective=args.objective, seed=args.seed,
+                       weight_power=args.weight_power, mirror=not args.no_mirror, onset_s=args.onset_s,
+                       onset_boost=args.onset_boost, objective=args.objective, seed=args.seed,
                        lr=float(args.lr.split(',')[0]), layers=int(args.layers.split(',')[0]),
-                       units=int(args.units.split(',')[0]), optimizer=args.optimizers.split(',')[0])
+                       units=int(args.units.split(',')[0]), optimizer=args.optimizers.split(',')[0],
+                       dropout=args.dropout, weight_decay=args.weight_decay, noise_std=args.noise_std,
+                       scale_jitter=args.scale_jitter, time_warp=args.time_warp,
+                       ignore_onset_s=args.ignore_onset_s, ignore_offset_s=args.ignore_offset_s,
+                       max_gap_s=args.max_gap_s)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``train`` console script."""
-    args = build_parser().parse_args(argv)
+    args = resolve(build_parser().parse_args(argv))
     import torch
     torch.set_num_threads(max(1, args.threads))
     from hdi_detector.learning.artifact import load_artifact, save_artifact
@@ -112,13 +164,30 @@ def main(argv: list[str] | None = None) -> int:
     log(f'train: {len(tables)} flights, classes {classes}, rate {args.rate_hz:g} Hz')
     t0 = time.perf_counter()
 
+    if args.paper_split:
+        from hdi_detector.learning.paper_protocol import run_paper_protocol
+        if args.trials:
+            log('train: --paper-split trains the base network (first value of each option); --trials ignored')
+        pr = run_paper_protocol(tables, base, classes, window_s=args.paper_window_s, seed=args.seed,
+                                members=args.ensemble)
+        print(f"Paper protocol (the authors' split: {args.paper_window_s:g} s windows of all {len(tables)} flights "
+              f'shuffled, {pr.windows[0]}/{pr.windows[1]}/{pr.windows[2]} train/val/test windows, seed '
+              f'{args.seed}): per-step test accuracy {pr.accuracy:.4f} (balanced {pr.balanced_accuracy:.4f}; '
+              f'{100 * pr.twist_share:.1f} % of test steps are interactions); confusion (rows true) '
+              f'{pr.confusion.tolist()}; {time.perf_counter() - t0:.0f} s')
+        return 0
+
     if args.loo:
         out_dir = args.report or args.out.with_suffix('.loo')
-        folds = leave_one_flight_out(tables, base, classes, args.trials, space, out_dir, log=log)
+        folds = leave_one_flight_out(tables, base, classes, args.trials, space, out_dir, log=log,
+                                     members=args.ensemble, refit=args.refit)
         evals = [f.evaluation for f in folds]
+        recipe = (f'; recipe {args.recipe}' if args.recipe else '') + \
+            (f'; ensemble of {args.ensemble} seeds' if args.ensemble > 1 else '') + \
+            ('; refit on whole training flights' if args.refit else '')
         pre = (f'Leave-one-flight-out over {len(tables)} flights; search of {args.trials} trials per fold '
                f'(space: layers {space.layers}, units {space.units}, optimisers {list(space.optimizers)}, feature '
-               f'sets {list(space.feature_sets)}), inner validation = last 30% of each training flight; '
+               f'sets {list(space.feature_sets)}), inner validation = last 30% of each training flight{recipe}; '
                f'total {time.perf_counter() - t0:.0f} s.\n\n| held out | chosen network | n |\n|---|---|---|\n' +
                '\n'.join(f'| {f.held_out} | {f.config.feature_set} L{f.config.layers} U{f.config.units} '
                          f'{f.config.optimizer} lr {f.config.lr:.2g} | {f.confirmation_steps} |' for f in folds))
@@ -149,7 +218,10 @@ def main(argv: list[str] | None = None) -> int:
     log(f'train: best trial {study.best_trial.number} value {study.best_value:.4f}: {cfg}')
     budget = {'pull': args.pull_latency_budget_s} if 'pull' in classes else None
     best_path = trial_dir / f'trial_{study.best_trial.number}.pt'
-    if best_path.is_file():  # this worker (or a shared folder) kept the best trial's network
+    if args.ensemble > 1 or args.refit:  # more seeds of the chosen network and/or a refit on train + val
+        res, n = fit_and_confirm(cfg, tables, val, classes, budget, members=args.ensemble,
+                                 refit_on=[*tables, *val] if args.refit else None)
+    elif best_path.is_file():  # this worker (or a shared folder) kept the best trial's network
         art = load_artifact(best_path)
         ua = study.best_trial.user_attrs
         res = TrainResult(model=art.model, config=cfg, class_names=art.class_names, names=art.feature_names,
@@ -178,7 +250,7 @@ def main(argv: list[str] | None = None) -> int:
     log(f'train: wrote {args.out} (n = {n})')
     if test:
         evals = [evaluate_flight(res.model, res.norm_mean, res.norm_std, res.names, res.class_names, t,
-                                 cfg.rate_hz, n) for t in test]
+                                 cfg.rate_hz, n, max_gap_s=cfg.max_gap_s) for t in test]
         print(metrics_markdown(evals, f'Test flights ({model_id})'))
         if args.report:
             write_report(evals, args.report, f'Test flights ({model_id})')
