@@ -144,3 +144,32 @@ def test_generate_cli_errors(tmp_path, capsys):
     (tmp_path / 'full').mkdir()
     (tmp_path / 'full' / 'f').write_text('x')
     assert main(['--out', str(tmp_path / 'full'), '-n', '1', '--no-progress']) == 2
+
+
+def test_every_drawn_flight_loads_back():
+    """Drawn events keep 2 ramp <= duration, so a flight's YAML always loads back (it did not for some)."""
+    from hdi_detector.sim import load_scenario
+    from hdi_detector.sim.config import to_dict
+    for i in range(200):
+        _, sc = random_flight(0, i)
+        for ev in sc.events:
+            assert 2 * ev.ramp_s <= ev.duration_s + 1e-12, (i, ev)
+        assert load_scenario(to_dict(sc)) == sc
+
+
+def test_range_overrides(tmp_path, capsys):
+    from hdi_detector.sim.generate import ranges_with
+    windy = ranges_with({'wind_probability': 1.0, 'wind_speed_mps': [2.0, 3.0]})
+    assert RANGES['wind_probability'] == 0.4 and windy['wind_speed_mps'] == (2.0, 3.0)
+    flights = [random_flight(1, i, windy)[1] for i in range(20)]
+    assert all(f.wind is not None and 2.0 - 1e-9 <= np.linalg.norm(f.wind.mean_mps) <= 3.0 + 1e-9 for f in flights)
+    assert ranges_with({'event_types': {'pull': 1.0}})['event_types'] == {'pull': 1.0, 'twist': 0.0, 'push': 0.0,
+                                                                          'tap': 0.0}
+    for bad in ({'no_such': 1}, {'wind_probability': 2.0}, {'pull_n': [3, 1]}, {'pull_n': 4},
+                {'event_types': {'jump': 1.0}}, {'wind_probability': 'lots'}):
+        with pytest.raises(ValueError):
+            ranges_with(bad)
+    assert main(['--set', 'wind_probability=0.9', '--show-ranges']) == 0
+    assert '"wind_probability": 0.9' in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        main(['--set', 'wind_probability', '--show-ranges'])

@@ -67,6 +67,43 @@ def _u(rng: np.random.Generator, lo_hi: tuple[float, float]) -> float:
     return float(rng.uniform(lo_hi[0], lo_hi[1]))
 
 
+def _duration_and_ramp(rng: np.random.Generator, duration_s: tuple[float, float],
+                       ramp_s: tuple[float, float]) -> tuple[float, float]:
+    """A force event's (duration, ramp), the ramp capped at half the duration (up and down must fit: a
+    scenario with 2 ramp > duration does not load back). Same draws as before the cap."""
+    duration = round(_u(rng, duration_s), 3)
+    return duration, min(round(_u(rng, ramp_s), 3), math.floor(duration * 500.0) / 1000.0)
+
+
+def ranges_with(overrides: dict[str, Any], base: dict[str, Any] = RANGES) -> dict[str, Any]:
+    """A copy of ``base`` with ``overrides`` applied; ValueError naming the key on an unknown key or a value
+    of another shape (a number for a number, [lo, hi] with lo <= hi for a range, a mapping of the same
+    keys for a choice table)."""
+    out = dict(base)
+    for key, value in overrides.items():
+        if key not in base:
+            raise ValueError(f'unknown range {key!r}; known: {sorted(base)}')
+        ref = base[key]
+        if isinstance(ref, dict):
+            if not isinstance(value, dict) or set(value) - set(ref) or not all(
+                    isinstance(v, (int, float)) and v >= 0 for v in value.values()) or not sum(value.values()) > 0:
+                raise ValueError(f'{key} must map some of {sorted(ref)} to weights >= 0 (not all 0), got {value!r}')
+            value = {k: float(value.get(k, 0.0)) for k in ref}
+        elif isinstance(ref, tuple):
+            if not (isinstance(value, (list, tuple)) and len(value) == 2 and all(
+                    isinstance(v, (int, float)) for v in value) and value[0] <= value[1]):
+                raise ValueError(f'{key} must be [lo, hi] with lo <= hi, got {value!r}')
+            value = (float(value[0]), float(value[1]))
+        else:
+            if not isinstance(value, (int, float)) or isinstance(value, bool):
+                raise ValueError(f'{key} must be a number, got {value!r}')
+            if key.endswith('probability') and not 0.0 <= value <= 1.0:
+                raise ValueError(f'{key} must be in [0, 1], got {value!r}')
+            value = float(value)
+        out[key] = value
+    return out
+
+
 def random_flight(seed: int, index: int, ranges: dict[str, Any] = RANGES,
                   duration_s: tuple[float, float] | None = None) -> tuple[Any, Scenario]:
     """(platform, scenario) of flight ``index``, drawn from ``default_rng([seed, index])``."""
@@ -116,14 +153,14 @@ def random_flight(seed: int, index: int, ranges: dict[str, Any] = RANGES,
         ang = _u(rng, (0.0, 2 * math.pi))
         horiz = (math.cos(ang), math.sin(ang), 0.0)
         if kind == 'pull':
-            ev = Event('pull', round(t, 3), round(_u(rng, r['pull_duration_s']), 3), round(_u(rng, r['ramp_s']), 3),
+            ev = Event('pull', round(t, 3), *_duration_and_ramp(rng, r['pull_duration_s'], r['ramp_s']),
                        magnitude_n=_u(rng, r['pull_n']))
         elif kind == 'twist':
             sign = 1.0 if rng.random() < 0.5 else -1.0
-            ev = Event('twist', round(t, 3), round(_u(rng, r['twist_duration_s']), 3), round(_u(rng, r['ramp_s']), 3),
+            ev = Event('twist', round(t, 3), *_duration_and_ramp(rng, r['twist_duration_s'], r['ramp_s']),
                        torque_nm=sign * _u(rng, r['twist_nm']))
         elif kind == 'push':
-            ev = Event('push', round(t, 3), round(_u(rng, r['push_duration_s']), 3), round(_u(rng, r['ramp_s']), 3),
+            ev = Event('push', round(t, 3), *_duration_and_ramp(rng, r['push_duration_s'], r['ramp_s']),
                        magnitude_n=_u(rng, r['push_n']), direction=horiz)
         else:
             ev = Event('tap', round(t, 3), round(_u(rng, r['tap_duration_s']), 3), 0.0,
@@ -156,8 +193,8 @@ def split_of(index: int, n: int, seed: int, fractions: tuple[float, float, float
 def _batch_job(job: tuple) -> list[dict[str, Any]]:
     """Worker: simulate a batch of flights (same base profile) together, write one bag per flight."""
     from hdi_detector.sim.bag import flight_summary, write_flight_bag
-    seed, indices, splits, out, storage, duration = job
-    drawn = [random_flight(seed, i, duration_s=duration) for i in indices]
+    seed, indices, splits, out, storage, duration, ranges = job
+    drawn = [random_flight(seed, i, ranges, duration_s=duration) for i in indices]
     t0, c0 = time.perf_counter(), time.process_time()
     sim = BatchSimulator([p for p, _ in drawn], [s for _, s in drawn],
                          [np.random.default_rng([seed, i, 1]) for i in indices])
@@ -198,8 +235,11 @@ def scenario_with_overrides(path: str | Path) -> tuple[Any, Scenario]:
 
 def generate(out: str | Path, flights: int, seed: int = 0, workers: int = 2, storage: str = 'mcap',
              fractions: tuple[float, float, float] = (0.7, 0.15, 0.15), duration_s: tuple[float, float] | None = None,
-             progress: bool = True, batch: int = 128) -> dict[str, Any]:
-    """Generate ``flights`` bags under ``out``; returns the manifest (also written to out/manifest.json)."""
+             progress: bool = True, batch: int = 128, ranges: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Generate ``flights`` bags under ``out``; returns the manifest (also written to out/manifest.json).
+
+    ``ranges`` replaces ``RANGES`` (build it with ``ranges_with``, e.g. more windy flights)."""
+    ranges = RANGES if ranges is None else ranges
     out = Path(out)
     if out.exists() and any(out.iterdir()):
         raise FileExistsError(f'{out} exists and is not empty; choose a new output folder')
@@ -209,7 +249,7 @@ def generate(out: str | Path, flights: int, seed: int = 0, workers: int = 2, sto
     # the batches of a profile are of near-equal size.
     by_profile: dict[str, list[tuple[float, int]]] = {}
     for i in range(flights):
-        platform, scenario = random_flight(seed, i, duration_s=duration_s)
+        platform, scenario = random_flight(seed, i, ranges, duration_s=duration_s)
         by_profile.setdefault(platform.name, []).append((scenario.duration_s, i))
     parts: list[list[int]] = []
     for entries in by_profile.values():
@@ -226,7 +266,7 @@ def generate(out: str | Path, flights: int, seed: int = 0, workers: int = 2, sto
         parts += [big[:len(big) // 2], big[len(big) // 2:]]
     parts.sort(key=lambda p: -len(p))   # big batches first: the pool's last jobs are short ones
     jobs = [(seed, sorted(part), [split_of(i, flights, seed, fractions) for i in sorted(part)], str(out), storage,
-             duration_s) for part in parts]
+             duration_s, ranges) for part in parts]
     t0 = time.perf_counter()
     results: list[dict[str, Any]] = []
     from tqdm import tqdm
@@ -253,7 +293,7 @@ def generate(out: str | Path, flights: int, seed: int = 0, workers: int = 2, sto
         'generator': 'hdi_detector.sim.generate', 'seed': seed, 'flights': flights, 'workers': workers,
         'batch': batch,
         'storage': storage, 'fractions': list(fractions), 'ranges': {k: list(v) if isinstance(v, tuple) else v
-                                                                      for k, v in RANGES.items()},
+                                                                      for k, v in ranges.items()},
         'simulated_s': sim_s, 'wall_s': wall, 'real_time_factor': sim_s / wall if wall > 0 else math.inf,
         'sim_cpu_s': sum(r['sim_cpu_s'] for r in results), 'write_cpu_s': sum(r['write_cpu_s'] for r in results),
         'sim_worker_wall_s': sum(r['sim_wall_s'] for r in results),
@@ -283,11 +323,24 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--scenario', action='append', default=[], metavar='NAME_OR_PATH',
                     help='instead of random flights: simulate this scenario file or shipped name with --seed and '
                          'write OUT/<scenario name>/ (repeatable; --flights, --split are ignored)')
+    ap.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
+                    help='override one randomisation range, VALUE in YAML (repeatable), e.g. '
+                         '--set wind_probability=0.9 --set wind_speed_mps=[2.0,3.5]; see --show-ranges')
     ap.add_argument('--show-ranges', action='store_true', help='print the randomisation ranges and exit')
     ap.add_argument('--no-progress', action='store_true')
     args = ap.parse_args(argv)
+    try:
+        overrides = {}
+        for item in args.set:
+            key, sep, value = item.partition('=')
+            if not sep:
+                raise ValueError(f'--set needs KEY=VALUE, got {item!r}')
+            overrides[key.strip()] = yaml.safe_load(value)
+        ranges = ranges_with(overrides)
+    except (ValueError, yaml.YAMLError) as exc:
+        ap.error(str(exc))
     if args.show_ranges:
-        print(json.dumps(RANGES, indent=1))
+        print(json.dumps(ranges, indent=1))
         return 0
     if not args.out:
         ap.error('--out is required')
@@ -304,7 +357,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         man = generate(args.out, args.flights, args.seed, args.workers, args.storage, tuple(args.split),
                        tuple(args.duration_s) if args.duration_s else None, progress=not args.no_progress,
-                       batch=args.batch)
+                       batch=args.batch, ranges=ranges)
     except FileExistsError as exc:
         print(f'generate_flights: {exc}', file=sys.stderr)
         return 2
