@@ -51,6 +51,30 @@ def test_offline_path_labels_and_rates(flight_bag):
     assert abs(len(tab250) / len(tab) - 2.5) < 0.05
 
 
+def _driver(rclpy_context, group: ProcessGroup, name: str, on_features, reliability: ReliabilityPolicy):
+    """A test node publishing the feature node's four inputs and calling ``on_features`` on its output, once
+    both sides have discovered each other: (node, executor, publishers by topic)."""
+    node = rclpy.create_node(name, context=rclpy_context)
+    ex = SingleThreadedExecutor(context=rclpy_context)
+    ex.add_node(node)
+    node.create_subscription(Features, 'features', on_features,
+                             QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+    qos = QoSProfile(depth=100, reliability=reliability)
+    pubs = {t: node.create_publisher(m, t, qos) for t, m in (
+        ('odom', Odometry), ('state/accel_world', Vector3Stamped), ('setpoint', PoseStamped),
+        ('motor_commands', MotorCommands))}
+
+    def ready() -> bool:
+        ex.spin_once(timeout_sec=0.02)
+        return all(p.get_subscription_count() for p in pubs.values()) and node.count_publishers('features') > 0
+
+    assert wait_for(ready, 20.0), group.log_text('feature_node')
+    end = time.monotonic() + 0.5  # let discovery finish both ways before the first sample
+    while time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.02)
+    return node, ex, pubs
+
+
 def test_live_node_matches_offline(flight_bag, rclpy_context, ros_env, tmp_path):
     streams = read_streams(flight_bag)
     states = []
@@ -61,26 +85,9 @@ def test_live_node_matches_offline(flight_bag, rclpy_context, ros_env, tmp_path)
     with ProcessGroup(tmp_path, int(ros_env['ROS_DOMAIN_ID'])) as group:
         proc = group.start(NodeSpec('feature_node', 'feature_node', params={
             'feature_set': 'six_ez', 'feature_rate_hz': RATE_HZ, 'normalisation_g': 1.0, 'log_throttle_s': 0.0}))
-        node = rclpy.create_node('feature_node_test_driver', context=rclpy_context)
-        ex = SingleThreadedExecutor(context=rclpy_context)
-        ex.add_node(node)
         got: dict[int, Features] = {}
-        node.create_subscription(Features, 'features', lambda m: got.__setitem__(
-            m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, m), QoSProfile(depth=1000,
-                                                                                reliability=ReliabilityPolicy.RELIABLE))
-        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
-        pubs = {t: node.create_publisher(m, t, qos) for t, m in (
-            ('odom', Odometry), ('state/accel_world', Vector3Stamped), ('setpoint', PoseStamped),
-            ('motor_commands', MotorCommands))}
-
-        def ready() -> bool:
-            ex.spin_once(timeout_sec=0.02)
-            return all(p.get_subscription_count() for p in pubs.values()) and node.count_publishers('features') > 0
-
-        assert wait_for(ready, 20.0), group.log_text('feature_node')
-        end = time.monotonic() + 0.5  # let discovery finish both ways before the first sample
-        while time.monotonic() < end:
-            ex.spin_once(timeout_sec=0.02)
+        node, ex, pubs = _driver(rclpy_context, group, 'feature_node_test_driver', lambda m: got.__setitem__(
+            m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, m), ReliabilityPolicy.BEST_EFFORT)
         # Replay what the offline path fed its extractor, in its order: setpoints, motors, estimator states.
         kinds, index = merged_order(streams)
         s = streams
@@ -150,26 +157,9 @@ def test_step_closed_by_its_own_state(rclpy_context, ros_env, tmp_path, io_loop)
     with ProcessGroup(tmp_path, int(ros_env['ROS_DOMAIN_ID'])) as group:
         proc = group.start(NodeSpec('feature_node', 'feature_node', params={
             'feature_set': 'six_ez', 'feature_rate_hz': 250.0, 'io_loop': io_loop}))
-        node = rclpy.create_node('feature_node_boundary_driver', context=rclpy_context)
-        ex = SingleThreadedExecutor(context=rclpy_context)
-        ex.add_node(node)
         got: list[int] = []
-        node.create_subscription(Features, 'features', lambda m: got.append(
-            m.header.stamp.sec * 10**9 + m.header.stamp.nanosec), QoSProfile(
-                depth=100, reliability=ReliabilityPolicy.RELIABLE))
-        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-        pubs = {t: node.create_publisher(m, t, qos) for t, m in (
-            ('setpoint', PoseStamped), ('motor_commands', MotorCommands), ('odom', Odometry),
-            ('state/accel_world', Vector3Stamped))}
-
-        def ready() -> bool:
-            ex.spin_once(timeout_sec=0.02)
-            return all(p.get_subscription_count() for p in pubs.values()) and node.count_publishers('features') > 0
-
-        assert wait_for(ready, 20.0), group.log_text('feature_node')
-        end = time.monotonic() + 0.5  # let discovery finish both ways before the first sample
-        while time.monotonic() < end:
-            ex.spin_once(timeout_sec=0.02)
+        node, ex, pubs = _driver(rclpy_context, group, 'feature_node_boundary_driver', lambda m: got.append(
+            m.header.stamp.sec * 10**9 + m.header.stamp.nanosec), ReliabilityPolicy.RELIABLE)
         stamps = [100.0 + k * 0.004 for k in range(10)]   # on the 250 Hz grid
         for t in stamps:
             sp, mot, odom, acc = PoseStamped(), MotorCommands(), Odometry(), Vector3Stamped()
