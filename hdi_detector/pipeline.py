@@ -106,7 +106,8 @@ def run_streams(streams: BagStreams, extractor: FeatureExtractor, estimator=None
     kinds, index = merged_order(streams)
     s = streams
     # Columns as lists of Python floats once, instead of a numpy row (and its conversion) per message.
-    imu_t, gyro, accel = s.imu_stamp_s.tolist(), s.gyro_rps.tolist(), s.accel_mps2.tolist()
+    imu_t = s.imu_stamp_s.tolist()
+    (gx, gy, gz), (ax, ay, az) = s.gyro_rps.T.tolist(), s.accel_mps2.T.tolist()  # columns: cheaper than rows
     mocap_t, mocap_p, mocap_q = s.mocap_stamp_s.tolist(), s.mocap_position_m.tolist(), s.mocap_q_wxyz.tolist()
     sp_t, sp_p, sp_yaw = s.setpoint_stamp_s.tolist(), s.setpoint_position_m.tolist(), s.setpoint_yaw_rad.tolist()
     motors_t, motors = s.motors_stamp_s.tolist(), s.motors.tolist()
@@ -116,9 +117,8 @@ def run_streams(streams: BagStreams, extractor: FeatureExtractor, estimator=None
     isfinite = math.isfinite
     for kind, i in zip(kinds.tolist(), index.tolist()):
         if kind == _IMU:
-            g, a = gyro[i], accel[i]
             t = imu_t[i]
-            state = update_imu(t, g[0], g[1], g[2], a[0], a[1], a[2])
+            state = update_imu(t, gx[i], gy[i], gz[i], ax[i], ay[i], az[i])
             # Like estimator_node, no state downstream before the first mocap fix (position unknown).
             if state is not None and isfinite(state[3]):
                 if on_state is not None:

@@ -209,7 +209,7 @@ class Estimator:
 
     def reset(self) -> None:
         """Forget the state (counters are kept)."""
-        p = self.params
+        p = self._p
         self._q_mad: QuatTuple = (1.0, 0.0, 0.0, 0.0)
         self._q: QuatTuple = self._q_mad
         self._initialised = False
@@ -331,13 +331,13 @@ class Estimator:
     def update_mocap(self, stamp_s: float, position_m: Sequence[float] | np.ndarray,
                      q_wxyz: Sequence[float] | np.ndarray) -> bool:
         """Fuse one mocap fix (ENU position, attitude [w, x, y, z] body -> world); False when it is rejected."""
-        p = self.params
+        p = self._p
         x, y, z = _floats3(position_m, 'position_m')
         if isinstance(q_wxyz, np.ndarray):
             q_wxyz = q_wxyz.tolist()
         if len(q_wxyz) != 4:
             raise ValueError(f'q_wxyz must have 4 elements [w, x, y, z], got {len(q_wxyz)}')
-        mw, mx, my, mz = (float(c) for c in q_wxyz)
+        mw, mx, my, mz = float(q_wxyz[0]), float(q_wxyz[1]), float(q_wxyz[2]), float(q_wxyz[3])
         stamp_s = float(stamp_s)
         if not math.isfinite(stamp_s + x + y + z + mw + mx + my + mz):
             return self._reject_fix(MOCAP_NONFINITE)
