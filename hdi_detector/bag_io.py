@@ -224,15 +224,21 @@ def _connections_for(reader: Reader, topics: Iterable[str] | None, path: Path,
 
 
 def read_bag(path: str | os.PathLike, topics: Iterable[str] | None = None,
-             optional_topics: Iterable[str] = ()) -> dict[str, TopicArrays]:
+             optional_topics: Iterable[str] = (), fields: Iterable[str] | None = None) -> dict[str, TopicArrays]:
     """Read ``topics`` (all when None; names with or without the leading '/') into arrays.
 
-    ``optional_topics`` (with ``topics``) are read too where the bag has them. Keys of the result are
-    topic names without the leading '/'. Raises :class:`BagError` naming the file when the bag is
-    missing, truncated or corrupt, or lacks one of ``topics``.
+    ``optional_topics`` (with ``topics``) are read too where the bag has them. ``fields``: only these
+    flattened fields and the fields below them (e.g. ``'header.stamp'``, ``'pose.position'``) are decoded
+    (all when None). Keys of the result are topic names without the leading '/'. Raises
+    :class:`BagError` naming the file when the bag is missing, truncated or corrupt, or lacks one of ``topics``.
     """
     path = Path(path)
     store = typestore()
+    only = None
+    if fields is not None:
+        prefixes = tuple(fields)
+        only = functools.lru_cache(maxsize=None)(
+            lambda name: any(name == f or name.startswith(f + '.') for f in prefixes))
     try:
         raw = None
         info = _mcap_info(path)
@@ -252,12 +258,15 @@ def read_bag(path: str | os.PathLike, topics: Iterable[str] | None = None,
         result: dict[str, TopicArrays] = {}
         for topic, entry in raw.items():
             if entry['rows'] is not None:
-                fields = decode_rows(store.fielddefs, entry['msgtype'], entry['rows'], mixed_layouts=True)
+                cols = decode_rows(store.fielddefs, entry['msgtype'], entry['rows'], mixed_layouts=True, only=only)
             else:
-                fields = decode_columns(store.fielddefs, entry['msgtype'], list(entry['raw']), mixed_layouts=True)
-            if fields is None:
-                fields = flatten_messages([store.deserialize_cdr(r, entry['msgtype']) for r in entry['raw']])
-            result[topic.lstrip('/')] = _topic_arrays(topic, entry, fields)
+                cols = decode_columns(store.fielddefs, entry['msgtype'], list(entry['raw']), mixed_layouts=True,
+                                      only=only)
+            if cols is None:
+                cols = flatten_messages([store.deserialize_cdr(r, entry['msgtype']) for r in entry['raw']])
+                if only is not None:
+                    cols = {name: col for name, col in cols.items() if only(name)}
+            result[topic.lstrip('/')] = _topic_arrays(topic, entry, cols)
     except BagError:
         raise
     except Exception as err:  # rosbags raises ReaderError, struct/CDR errors, sqlite/mcap errors, OSError

@@ -10,6 +10,7 @@ deserialises message by message), so it never gives a wrong answer.
 from __future__ import annotations
 
 import struct
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -86,21 +87,22 @@ def layout(fielddefs: dict, msgtype: str, sample: bytes) -> list[tuple]:
     return leaves
 
 
-def decode_columns(fielddefs: dict, msgtype: str, raw: list[bytes],
-                   mixed_layouts: bool = False) -> dict[str, np.ndarray] | None:
+def decode_columns(fielddefs: dict, msgtype: str, raw: list[bytes], mixed_layouts: bool = False,
+                   only: Callable[[str], bool] | None = None) -> dict[str, np.ndarray] | None:
     """Decode a topic's raw CDR messages into flattened columns, or None if they do not share a layout.
 
     Column names, dtypes and shapes equal those of message-by-message flattening: scalars as
     float64 / int64 / bool, fixed arrays in their element dtype, Time fields as float seconds,
     strings as object arrays of str. ``mixed_layouts``: messages whose strings differ in length are
-    decoded in groups of one layout each (instead of None).
+    decoded in groups of one layout each (instead of None). ``only``: decode just the columns whose
+    flattened name it accepts.
     """
     if not raw:
         return None
     lengths = np.fromiter(map(len, raw), dtype=np.int64, count=len(raw))
     if np.all(lengths == lengths[0]):
         return decode_rows(fielddefs, msgtype, np.frombuffer(b''.join(raw), dtype=np.uint8).reshape(len(raw), -1),
-                           mixed_layouts)
+                           mixed_layouts, only)
     if not mixed_layouts:
         return None
     cols: dict[str, Any] | None = None
@@ -108,7 +110,7 @@ def decode_columns(fielddefs: dict, msgtype: str, raw: list[bytes],
         idx = np.flatnonzero(lengths == length)
         part = decode_rows(fielddefs, msgtype,
                            np.frombuffer(b''.join([raw[i] for i in idx.tolist()]), dtype=np.uint8).reshape(len(idx), -1),
-                           True)
+                           True, only)
         if part is None:
             return None
         cols = _scatter(cols, part, idx, len(raw))
@@ -117,8 +119,8 @@ def decode_columns(fielddefs: dict, msgtype: str, raw: list[bytes],
     return cols
 
 
-def decode_rows(fielddefs: dict, msgtype: str, rows: np.ndarray,
-                mixed_layouts: bool = False) -> dict[str, np.ndarray] | None:
+def decode_rows(fielddefs: dict, msgtype: str, rows: np.ndarray, mixed_layouts: bool = False,
+                only: Callable[[str], bool] | None = None) -> dict[str, np.ndarray] | None:
     """``decode_columns`` of messages given as an (n, length) uint8 matrix (all of one length).
 
     With ``mixed_layouts``, messages whose strings differ in length (the same total length, thanks to
@@ -143,7 +145,8 @@ def decode_rows(fielddefs: dict, msgtype: str, rows: np.ndarray,
         idx = todo[same]
         if len(idx) < n and not mixed_layouts:
             return None
-        part = _decode_layout(leaves, rows if len(idx) == n else rows[idx])
+        wanted = leaves if only is None else [leaf for leaf in leaves if only(leaf[1])]
+        part = _decode_layout(wanted, rows if len(idx) == n else rows[idx])
         if len(idx) == n:
             return part
         cols = _scatter(cols, part, idx, n)
@@ -184,8 +187,9 @@ def _decode_layout(leaves: list[tuple], rows: np.ndarray) -> dict[str, np.ndarra
             arr = np.empty(n, dtype=object)
             if np.all(block == block[0]):
                 arr[:] = [bytes(block[0]).decode()] * n
-            else:
-                arr[:] = [bytes(b).decode() for b in block]
+            else:  # a few distinct strings (names, frame ids): decode each once
+                distinct, inverse = np.unique(block, axis=0, return_inverse=True)
+                arr[:] = np.array([bytes(b).decode() for b in distinct], dtype=object)[inverse.reshape(-1)]
             cols[name] = arr
         else:
             dt, count = np.dtype(leaf[3]), leaf[4]

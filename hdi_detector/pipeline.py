@@ -31,6 +31,10 @@ SETPOINT_TOPIC = 'setpoint'
 MOTORS_TOPIC = 'motor_commands'
 LABEL_TOPIC = 'ground_truth/interaction'
 
+# The fields read_streams uses (the rest of each message is not decoded).
+_FIELDS = ('header.stamp', 'angular_velocity', 'linear_acceleration', 'pose.position', 'pose.orientation', 'commands',
+           'interaction')
+
 # Merge order at equal stamps (lower first).
 _SETPOINT, _MOTORS, _MOCAP, _IMU = 0, 1, 2, 3
 
@@ -67,7 +71,7 @@ def read_streams(path: str | Path) -> BagStreams:
     """Read the topics the offline path needs (BagError naming the file when any is missing)."""
     # Only these topics are decoded (not ground_truth/odom and the like); the label where the bag has it.
     b = bag_io.read_bag(path, topics=(IMU_TOPIC, MOCAP_TOPIC, SETPOINT_TOPIC, MOTORS_TOPIC),
-                        optional_topics=(LABEL_TOPIC,))
+                        optional_topics=(LABEL_TOPIC,), fields=_FIELDS)
     imu, mocap, sp, mot = b[IMU_TOPIC], b[MOCAP_TOPIC], b[SETPOINT_TOPIC], b[MOTORS_TOPIC]
     lab = b.get(LABEL_TOPIC)
     return BagStreams(

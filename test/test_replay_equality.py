@@ -205,3 +205,17 @@ def test_mixed_string_layouts_decode_in_groups():
     for name in want:
         assert got[name].dtype == want[name].dtype, name
         np.testing.assert_array_equal(got[name], want[name], err_msg=name)
+
+
+def test_read_bag_fields_decodes_only_those():
+    bag = BAGS / 'twist'
+    full = bag_io.read_bag(bag)
+    part = bag_io.read_bag(bag, topics=['imu/data_raw', 'ground_truth/interaction'], optional_topics=['nothing/here'],
+                           fields=['header.stamp', 'angular_velocity', 'interaction'])
+    assert sorted(part) == ['ground_truth/interaction', 'imu/data_raw']
+    assert sorted(part['imu/data_raw'].fields) == ['angular_velocity.x', 'angular_velocity.y', 'angular_velocity.z',
+                                                   'header.stamp']
+    assert sorted(part['ground_truth/interaction'].fields) == ['header.stamp', 'interaction']
+    for topic, arrays in part.items():
+        for name, col in arrays.fields.items():
+            np.testing.assert_array_equal(col, full[topic][name])
