@@ -233,7 +233,6 @@ def read_bag(path: str | os.PathLike, topics: Iterable[str] | None = None,
     :class:`BagError` naming the file when the bag is missing, truncated or corrupt, or lacks one of ``topics``.
     """
     path = Path(path)
-    store = typestore()
     only = None
     if fields is not None:
         prefixes = tuple(fields)
@@ -257,12 +256,14 @@ def read_bag(path: str | os.PathLike, topics: Iterable[str] | None = None,
                         entry['raw'].append(bytes(data))
         result: dict[str, TopicArrays] = {}
         for topic, entry in raw.items():
+            # The MCAP file's own schema gives the layout; building the full typestore costs ~0.3 s per process.
+            defs = _schema_fielddefs(entry.get('schema'), entry['msgtype']) or typestore().fielddefs
             if entry['rows'] is not None:
-                cols = decode_rows(store.fielddefs, entry['msgtype'], entry['rows'], mixed_layouts=True, only=only)
+                cols = decode_rows(defs, entry['msgtype'], entry['rows'], mixed_layouts=True, only=only)
             else:
-                cols = decode_columns(store.fielddefs, entry['msgtype'], list(entry['raw']), mixed_layouts=True,
-                                      only=only)
+                cols = decode_columns(defs, entry['msgtype'], list(entry['raw']), mixed_layouts=True, only=only)
             if cols is None:
+                store = typestore()
                 cols = flatten_messages([store.deserialize_cdr(r, entry['msgtype']) for r in entry['raw']])
                 if only is not None:
                     cols = {name: col for name, col in cols.items() if only(name)}
@@ -340,6 +341,22 @@ def _mcap_info(path: Path) -> _McapInfo | None:
     return _McapInfo(path, files, topics)
 
 
+@functools.lru_cache(maxsize=64)
+def _parse_schema(name: str, text: str) -> dict | None:
+    try:
+        return get_types_from_msg(text, name)
+    except Exception:  # rosbags' parser raises its own errors on a definition it cannot read
+        return None
+
+
+def _schema_fielddefs(schema: tuple[str, str, str] | None, msgtype: str) -> dict | None:
+    """Field definitions of ``msgtype`` and its dependencies from an MCAP ros2msg schema, or None."""
+    if schema is None or schema[0] != msgtype or schema[1] != 'ros2msg':
+        return None
+    defs = _parse_schema(schema[0], schema[2])
+    return defs if defs and msgtype in defs else None
+
+
 def _entries(conns) -> dict[str, dict[str, Any]]:
     return {c.topic: {'msgtype': c.msgtype, 'recv': [], 'raw': [], 'rows': None} for c in conns}
 
@@ -366,6 +383,7 @@ def _read_mcap_fast(reader: Reader | _McapInfo, raw: dict[str, dict[str, Any]]) 
         entry = raw[topic]
         if len(parts) == 1:
             entry['recv'], entry['raw'], entry['rows'] = parts[0].log_time_ns, RawMessages(parts[0]), parts[0].rows()
+            entry['schema'] = parts[0].schema
         else:  # a split bag: files in order, as rosbags reads them
             entry['recv'] = [t for m in parts for t in m.log_time_ns.tolist()]
             entry['raw'] = [r for m in parts for r in m.raw()]

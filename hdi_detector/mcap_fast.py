@@ -27,7 +27,7 @@ except ImportError:  # pragma: no cover - the venv's Python 3.12 path
     from backports import zstd
 
 MAGIC = b'\x89MCAP0\r\n'
-OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_MESSAGE_INDEX, OP_DATA_END = 0x04, 0x05, 0x06, 0x07, 0x0F
+OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_MESSAGE_INDEX, OP_DATA_END = 0x03, 0x04, 0x05, 0x06, 0x07, 0x0F
 _REC = struct.Struct('<BQ')
 _MSG = struct.Struct('<HIQQ')
 _U16, _U32, _U64 = struct.Struct('<H'), struct.Struct('<I'), struct.Struct('<Q')
@@ -47,6 +47,8 @@ class TopicMessages:
     """
 
     log_time_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    schema: tuple[str, str, str] | None = None
+    """The channel's schema (name, encoding, definition text), e.g. ('sensor_msgs/msg/Imu', 'ros2msg', ...)."""
     _segments: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=list, repr=False)
     _order: np.ndarray | None = field(default=None, repr=False)
 
@@ -82,6 +84,8 @@ class _Collector:
 
     def __init__(self) -> None:
         self.channels: dict[int, str] = {}
+        self.channel_schema: dict[int, int] = {}
+        self.schemas: dict[int, tuple[str, str, str]] = {}
         self.parts: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]] = defaultdict(list)
 
     def add_listed(self, msgs: list[tuple[int, int, bytes]]) -> None:
@@ -98,15 +102,31 @@ class _Collector:
             buf = np.frombuffer(b''.join(d for _, d in items), dtype=np.uint8)
             self.parts[topic].append((buf, starts, lengths, np.array([t for t, _ in items], dtype=np.int64)))
 
+    def note(self, op: int, buf, body: int) -> None:
+        """Remember a schema or channel record."""
+        if op == OP_CHANNEL:
+            channel_id, schema_id = _U16.unpack_from(buf, body)[0], _U16.unpack_from(buf, body + 2)[0]
+            self.channels[channel_id], _ = _string(buf, body + 4)
+            self.channel_schema[channel_id] = schema_id
+        elif op == OP_SCHEMA:
+            (schema_id,) = _U16.unpack_from(buf, body)
+            name, p = _string(buf, body + 2)
+            encoding, p = _string(buf, p)
+            text, _ = _string(buf, p)
+            self.schemas[schema_id] = (name, encoding, text)
+
     def result(self) -> dict[str, TopicMessages]:
         out = {}
+        schema_of = {}
+        for channel_id, topic in self.channels.items():
+            schema_of.setdefault(topic, self.schemas.get(self.channel_schema.get(channel_id, 0)))
         for topic, parts in self.parts.items():
             times = np.concatenate([p[3] for p in parts])
             order = None
             if len(times) > 1 and np.any(times[1:] < times[:-1]):
                 order = np.argsort(times, kind='stable')  # log-time order, file order among equal times
                 times = times[order]
-            out[topic] = TopicMessages(times, [(p[0], p[1], p[2]) for p in parts], order)
+            out[topic] = TopicMessages(times, schema_of.get(topic), [(p[0], p[1], p[2]) for p in parts], order)
         return out
 
 
@@ -130,8 +150,8 @@ def _iter_records(buf, start: int, end: int):
         yield op, body, pos
 
 
-def _walk(buf, start: int, end: int, channels: dict[int, str], msgs: list | None) -> None:
-    """Walk the records of a chunk (or a stretch of one): channels are noted, messages listed.
+def _walk(buf, start: int, end: int, out: _Collector, msgs: list | None) -> None:
+    """Walk the records of a chunk (or a stretch of one): schemas and channels are noted, messages listed.
 
     ``msgs`` None: a message record here is an error (a stretch between indexed messages must hold none).
     """
@@ -141,10 +161,8 @@ def _walk(buf, start: int, end: int, channels: dict[int, str], msgs: list | None
                 raise McapFormatError('message record missing from the message index')
             channel_id, _seq, log_time, _pub = _MSG.unpack_from(buf, body)
             msgs.append((channel_id, log_time, bytes(buf[body + 22:pos])))
-        elif op == OP_CHANNEL:
-            (channel_id,) = _U16.unpack_from(buf, body)
-            topic, _ = _string(buf, body + 4)
-            channels[channel_id] = topic
+        else:
+            out.note(op, buf, body)
 
 
 def _decompress(buf, body: int) -> bytes:
@@ -197,7 +215,7 @@ def _indexed_chunk(data: bytes, index: list[tuple[int, np.ndarray]], out: _Colle
     gap_starts = np.concatenate([[0], end])
     gap_ends = np.concatenate([off, [size]])
     for a, b in zip(gap_starts[gap_starts < gap_ends].tolist(), gap_ends[gap_starts < gap_ends].tolist()):
-        _walk(data, a, b, out.channels, None)
+        _walk(data, a, b, out, None)
     starts = off + _MSG_HEAD
     lengths = length - 22
     for channel_id in np.unique(ch).tolist():
@@ -231,7 +249,7 @@ def _read(buf: memoryview, start: int, end: int) -> dict[str, TopicMessages]:
     def finish_chunk() -> None:
         if chunk is not None and not _indexed_chunk(chunk, index, out):
             msgs: list = []
-            _walk(chunk, 0, len(chunk), out.channels, msgs)
+            _walk(chunk, 0, len(chunk), out, msgs)
             out.add_listed(msgs)
 
     top_level: list = []  # messages outside chunks
@@ -245,15 +263,13 @@ def _read(buf: memoryview, start: int, end: int) -> dict[str, TopicMessages]:
             continue
         finish_chunk()
         chunk, index = None, []
+        out.note(op, buf, body)
         if op == OP_CHUNK:
             chunk = _decompress(buf, body)
         elif op == OP_MESSAGE:
             channel_id, _seq, log_time, _pub = _MSG.unpack_from(buf, body)
             top_level.append((channel_id, log_time, bytes(buf[body + 22:pos])))
             continue
-        elif op == OP_CHANNEL:
-            (channel_id,) = _U16.unpack_from(buf, body)
-            out.channels[channel_id], _ = _string(buf, body + 4)
         elif op == OP_DATA_END:
             break
         if top_level:

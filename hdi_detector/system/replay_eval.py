@@ -25,13 +25,14 @@ from hdi_detector.bag_io import BagError
 
 @dataclass
 class ReplayResult:
-    """One bag's evaluation and how long each stage took [s]."""
+    """One bag's evaluation and how long each stage took [s] (wall clock; ``cpu_s``: this process's CPU time)."""
 
     evaluation: object  # hdi_detector.learning.evaluation.FlightEval
     flight_s: float
     features_s: float
     detector_s: float
     detections: list  # DetectionResult per feature step (None where rejected)
+    cpu_s: float = 0.0
 
     @property
     def speedup(self) -> float:
@@ -49,7 +50,7 @@ def replay_bag(path: Path, artifact, confirmation_steps: int, max_gap_s: float =
     from hdi_detector.learning.train import accuracies
     from hdi_detector.pipeline import features_from_bag
 
-    t0 = time.perf_counter()
+    c0, t0 = time.process_time(), time.perf_counter()
     table = features_from_bag(path, artifact.feature_set, artifact.feature_rate_hz, normalisation_g)
     t1 = time.perf_counter()
     detector = StreamingDetector(artifact, confirmation_steps, max_gap_s)
@@ -69,7 +70,7 @@ def replay_bag(path: Path, artifact, confirmation_steps: int, max_gap_s: float =
     true, pred = to_interaction(true_idx, cn), to_interaction(pred_idx, cn)
     ev = event_metrics(table.t_s, true, pred, confirmation_steps, cn, artifact.feature_rate_hz, tolerance_s)
     evaluation = FlightEval(table, cn, probs, true, pred, acc, bacc, ev)
-    return ReplayResult(evaluation, table.duration_s, t1 - t0, t2 - t1, results)
+    return ReplayResult(evaluation, table.duration_s, t1 - t0, t2 - t1, results, time.process_time() - c0)
 
 
 def _replay_worker(job: tuple) -> ReplayResult:
@@ -135,8 +136,10 @@ def main(argv: list[str] | None = None) -> int:
     flight = sum(r.flight_s for r in results)
     feats = sum(r.features_s for r in results)
     det = sum(r.detector_s for r in results)
+    cpu_s = sum(r.cpu_s for r in results)
     print(f'processed {flight:.1f} s of flight in {feats + det:.2f} s of work ({flight / max(feats + det, 1e-9):.0f}x real '
-          f'time: bag + estimator + features {feats:.2f} s, detector {det:.2f} s); {wall_s:.2f} s wall with '
+          f'time: bag + estimator + features {feats:.2f} s, detector {det:.2f} s; {cpu_s:.2f} s CPU = '
+          f'{flight / max(cpu_s, 1e-9):.0f}x); {wall_s:.2f} s wall with '
           f'{max(1, min(args.jobs, len(bags)))} process(es) = {flight / max(wall_s, 1e-9):.0f}x real time')
     if args.report:
         print(f'report: {write_report(evals, args.report, title)}')
