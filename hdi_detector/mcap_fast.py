@@ -7,7 +7,7 @@ follow it (offsets per channel) with numpy, so no Python code runs per message. 
 against the chunk (every indexed offset holds a message record of that channel and log time, and the
 indexed records plus the non-message records between them tile the chunk exactly); a chunk without a
 usable index is walked record by record with ``struct.unpack_from``. It reads only what bag replay
-needs (topic, log time, raw CDR) and raises :class:`McapFormatError` on anything it does not
+needs (topic, log time, raw CDR, the channel's schema) and raises :class:`McapFormatError` on anything it does not
 understand, so the caller can fall back to rosbags (which also checks CRCs and the summary).
 """
 from __future__ import annotations
@@ -63,8 +63,8 @@ class TopicMessages:
     def rows(self) -> np.ndarray | None:
         """(n, length) uint8 matrix of the messages, or None when their lengths differ."""
         lengths = self.lengths()
-        if len(lengths) == 0 or np.any(lengths != lengths[0]):
-            return None
+        if len(lengths) == 0 or lengths[0] < 4 or np.any(lengths != lengths[0]):
+            return None  # none, shorter than a CDR header, or of several lengths
         n = int(lengths[0])
         # A window of n bytes at every offset (a view), indexed by the message starts: one copy, no index matrix.
         rows = np.concatenate([sliding_window_view(buf, n)[starts] for buf, starts, _ in self._segments])
