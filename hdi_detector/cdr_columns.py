@@ -108,9 +108,8 @@ def decode_columns(fielddefs: dict, msgtype: str, raw: list[bytes], mixed_layout
     cols: dict[str, Any] | None = None
     for length in np.unique(lengths).tolist():  # one fixed layout per message length (strings differ)
         idx = np.flatnonzero(lengths == length)
-        part = decode_rows(fielddefs, msgtype,
-                           np.frombuffer(b''.join([raw[i] for i in idx.tolist()]), dtype=np.uint8).reshape(len(idx), -1),
-                           True, only)
+        rows = np.frombuffer(b''.join([raw[i] for i in idx.tolist()]), dtype=np.uint8).reshape(len(idx), -1)
+        part = decode_rows(fielddefs, msgtype, rows, True, only)
         if part is None:
             return None
         cols = _scatter(cols, part, idx, len(raw))

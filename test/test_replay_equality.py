@@ -194,8 +194,8 @@ def test_mixed_string_layouts_decode_in_groups():
     cls = store.types['hdi_detector_msgs/msg/InteractionLabel']
     v3 = store.types['geometry_msgs/msg/Vector3']
     msgs = [cls(header=bag_io.header_msg(0.01 * k, 'world'), interaction=k % 3, interaction_name=name,
-                force_n=v3(x=float(k), y=0.0, z=-1.0), torque_nm=v3(x=0.0, y=0.1 * k, z=0.0), wind_mps=v3(x=0.5, y=0.0, z=0.0),
-                payload_attached=bool(k % 2))
+                force_n=v3(x=float(k), y=0.0, z=-1.0), torque_nm=v3(x=0.0, y=0.1 * k, z=0.0),
+                wind_mps=v3(x=0.5, y=0.0, z=0.0), payload_attached=bool(k % 2))
             for k, name in enumerate(['none', 'twist', 'pull', 'twist', 'wind', 'none', 'push'])]
     raws = [bytes(store.serialize_cdr(m, cls.__msgtype__)) for m in msgs]
     assert decode_columns(store.fielddefs, cls.__msgtype__, raws) is None  # one layout only, by default

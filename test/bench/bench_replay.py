@@ -132,7 +132,8 @@ def main() -> None:
     if args.worker:
         print(json.dumps(measure(args.bags)))
         return
-    print(f'{len(args.bags)} bags, {os.cpu_count()} cores, load average {" ".join(f"{x:.1f}" for x in os.getloadavg())}')
+    load = ' '.join(f'{x:.1f}' for x in os.getloadavg())
+    print(f'{len(args.bags)} bags, {os.cpu_count()} cores, load average {load}')
     with tempfile.TemporaryDirectory() as tmp:
         base_src = None
         if args.baseline:
