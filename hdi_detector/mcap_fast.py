@@ -259,7 +259,8 @@ def _read(buf: memoryview, start: int, end: int) -> dict[str, TopicMessages]:
             (nbytes,) = _U32.unpack_from(buf, body + 2)
             if nbytes % 16 or body + 6 + nbytes > pos:
                 raise McapFormatError('malformed message index')
-            recs = np.frombuffer(buf, dtype='<u8', count=nbytes // 8, offset=body + 6).reshape(-1, 2)  # (log time, offset)
+            # (log time, offset) pairs
+            recs = np.frombuffer(buf, dtype='<u8', count=nbytes // 8, offset=body + 6).reshape(-1, 2)
             index.append((channel_id, recs))
             continue
         finish_chunk()
