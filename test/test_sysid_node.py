@@ -69,6 +69,8 @@ class PlantPeer:
         m = ControllerOverride()
         m.header.stamp.sec, m.header.stamp.nanosec = divmod(int(round(self.t_s * 1e9)), 10**9)
         m.active, m.command = self.active, self.command
+        if self.vrelay.config is not None:   # as sim_node: the reports say which relay produced them
+            m.mode, m.mrft_beta = ControllerOverride.MODE_MRFT, self.vrelay.config.beta
         self.applied_pub.publish(m)
 
     def on_override(self, m: ControllerOverride) -> None:
@@ -140,7 +142,7 @@ class PlantPeer:
 def test_sysid_node_run_over_dds(rclpy_context, ros_env, tmp_path, on_vehicle):
     with ProcessGroup(tmp_path, int(ros_env['ROS_DOMAIN_ID'])) as group:
         proc = group.start(NodeSpec('sysid_node', 'sysid_node', params={
-            'use_sim_time': True, 'relay_on_vehicle': on_vehicle, 'h': 5.0, 'beta': -0.5, 'max_duration_s': 6.0, 'max_excursion_m': 0.2,
+            'use_sim_time': True, 'relay_on_vehicle': on_vehicle, 'h': 5.0, 'beta': -0.5, 'max_duration_s': 8.0, 'max_excursion_m': 0.2,
             'measurement': 'mocap', 'trained_k_eq': TRAINED.k_eq, 'trained_kp': TRAINED.kp,
             'trained_kd': TRAINED.kd, 'trained_t_s': TRAINED.t_s, 'platform_kp': 40.0, 'platform_kd': 18.0,
             'trained_hover_motor': 0.5507}))
@@ -195,7 +197,9 @@ def test_sysid_node_run_over_dds(rclpy_context, ros_env, tmp_path, on_vehicle):
         assert all(m.mode == mode for m in peer.overrides)
         assert f'relay on the {"vehicle" if on_vehicle else "node"}' in res.message
         if on_vehicle:   # the peer ran the relay and the run was identified from its reports
-            assert peer.vrelay.runs_started == 1 and not peer.vrelay.running
+            # Two experiments: beta -0.5 with h, then beta2 -0.8 with 1.4 h (the vehicle's relay restarted once).
+            assert peer.vrelay.runs_started == 2 and not peer.vrelay.running
+            assert {(m.mrft_beta, round(m.command, 9)) for m in peer.overrides if m.active} == {(-0.5, 5.0), (-0.8, 7.0)}
         else:
             assert 'loop delay' in res.message
         assert spin_until(lambda: abs(feature.get_parameter('normalisation_g').value - res.normalisation_g) < 1e-12,

@@ -104,24 +104,14 @@ def test_payload_identified_in_flight_sets_g_and_the_pull_hands_over(tmp_path):
     feature_node through its parameter service; the relay's oscillation looks like pulls to the detector, and
     gripper_node refuses every release while control/override is active (and override_grace_s after); the
     real pull afterwards is detected with the identified G and hands over."""
-    from std_srvs.srv import Trigger
-
+    from hdi_detector.nodes.sysid_node import start_action
     from hdi_detector_msgs.msg import ControllerOverride
 
     replies = []
-
-    def start_identification(group, node):
-        if any(r.success for r in replies):
-            return 'already running'
-        client = node.create_client(Trigger, 'sysid/start')
-        client.wait_for_service(timeout_sec=5.0)
-        client.call_async(Trigger.Request()).add_done_callback(lambda f: replies.append(f.result()))
-        return 'sysid/start called'
-
     summary, data, tl = fly(tmp_path, 'payload_sysid_pull', extra_nodes=('sysid_node',),
                             overrides={'sysid_node': {'measurement': 'mocap', 'platform_kp': 40.0,
                                                       'platform_kd': 18.0}},
-                            actions=[(t, start_identification) for t in (1.5, 2.0, 2.5, 3.0)])
+                            actions=[(t, start_action(replies)) for t in (1.5, 2.0, 2.5, 3.0)])
     assert any(r.success for r in replies), replies
     ov = data['control/override']
     assert len(ov) > 100, 'the relay was requested throughout the run'

@@ -229,6 +229,10 @@ class SimNode(Node):
         m = ControllerOverride()
         _stamp(m.header.stamp, self.sim.t_s)   # in force from the next physics step, which starts at t_s
         m.channel, m.active, m.command, m.mode = channel, active, command, mode
+        cfg = self._vrelay.config
+        if mode == ControllerOverride.MODE_MRFT and cfg is not None:   # which relay produced it (a run may change beta)
+            m.mrft_beta, m.mrft_noise_band = cfg.beta, cfg.noise_band
+            m.mrft_min_switch_interval_s = cfg.min_switch_interval_s
         self._pub_applied.publish(m)
 
     def _on_gripper(self, msg: GripperState) -> None:

@@ -23,7 +23,8 @@ Topics
         vehicle's report of the output it applied and from when: the identification's input record
     sysid/result (hdi_detector_msgs/SystemIdentification, published reliable depth 10, transient local)
 Parameters (all with descriptors and ranges)
-    h (relay amplitude, z command units), beta, noise_band_m, min_switch_interval_s, max_duration_s,
+    h (relay amplitude, z command units), beta, beta2 and h2_ratio (the second experiment, the run's second
+    half; h2_ratio 0 = none), noise_band_m, min_switch_interval_s, max_duration_s,
     max_excursion_m, measurement_timeout_s, hover_max_speed_mps, hover_max_z_error_m, hover_max_age_s, measurement,
     dnn_model_path ('' = shipped), detector_model_path ('' = hdi_detector/models/default.pt: its
     platform_params give P_T), trained_k_eq / trained_kp / trained_kd / trained_t_s (> 0 override the
@@ -115,13 +116,25 @@ class SysidNode(Node):
                                                       0.0, 0.1)).value
         msi = dp('min_switch_interval_s', 0.05, _float_desc('minimum time between relay switches [s]',
                                                             0.0, 1.0)).value
+        beta2 = dp('beta2', -0.8, _float_desc('beta of the second experiment (the run\'s second half: a higher '
+                                              'frequency, where T_prop and tau separate)', -0.95, 0.95)).value
+        h2_ratio = dp('h2_ratio', 1.4, _float_desc(
+            'relay amplitude of the second experiment / h (an oscillation about 3/4 of the first one; at 2 h the '
+            "simulator's thrust nonlinearity biased the fit); 0 = one experiment over the whole run",
+            0.0, 10.0)).value
+        self._on_vehicle = dp('relay_on_vehicle', True, ParameterDescriptor(
+            description='run the MRFT relay on the vehicle (ControllerOverride MODE_MRFT, transport delay out '
+                        'of the loop); false: run it here and send each command (MODE_COMMAND)',
+            type=ParameterType.PARAMETER_BOOL)).value
         limits = SessionLimits(
             max_duration_s=dp('max_duration_s', 10.0, _float_desc('relay run duration [s]', 1.0, 60.0)).value,
             max_excursion_m=dp('max_excursion_m', 0.25, _float_desc('|z error| that aborts the run [m]',
                                                                      0.01, 2.0)).value,
-            measurement_timeout_s=dp('measurement_timeout_s', 0.5, _float_desc(
-                'a gap in the z measurement longer than this aborts [s] (the vehicle also ends its own relay '
-                'beyond max_excursion_m or 1 s without a request)', 0.005, 5.0)).value,
+            measurement_timeout_s=dp('measurement_timeout_s', 0.0, _float_desc(
+                'a gap in the z measurement longer than this aborts [s]; 0 = 1.5 s with the relay on the vehicle '
+                '(whose own guards bound the run: max_excursion_m, 1 s without a request; a loaded onboard '
+                'computer stalls for up to a second) and 0.25 s with the relay here', 0.0, 5.0)).value
+            or (1.5 if self._on_vehicle else 0.25),
             hover_max_speed_mps=dp('hover_max_speed_mps', 0.2, _float_desc(
                 'start condition: speed below this [m/s]', 0.001, 5.0)).value,
             hover_max_z_error_m=dp('hover_max_z_error_m', 0.1, _float_desc(
@@ -129,10 +142,6 @@ class SysidNode(Node):
             hover_max_age_s=dp('hover_max_age_s', 0.5, _float_desc(
                 'start condition: the last odom is at most this old on the node clock [s] (a loaded onboard '
                 'computer runs the estimator a few hundred ms behind)', 0.001, 5.0)).value)
-        self._on_vehicle = dp('relay_on_vehicle', True, ParameterDescriptor(
-            description='run the MRFT relay on the vehicle (ControllerOverride MODE_MRFT, transport delay out '
-                        'of the loop); false: run it here and send each command (MODE_COMMAND)',
-            type=ParameterType.PARAMETER_BOOL)).value
         self._measurement = dp('measurement', 'mocap', _str_desc(
             "z measurement for the relay: 'mocap' (mocap/pose) or 'odom'")).value
         if self._measurement not in ('mocap', 'odom'):
@@ -161,8 +170,10 @@ class SysidNode(Node):
         if self._trained is None:
             self.get_logger().warn('no trained platform parameters (artifact platform_params or trained_*): '
                                    'G will not be computed')
+        second = (MrftConfig(h=h * h2_ratio, beta=beta2, noise_band=band, min_switch_interval_s=msi)
+                  if h2_ratio > 0 else None)
         self._session = SysidSession(MrftConfig(h=h, beta=beta, noise_band=band, min_switch_interval_s=msi), limits,
-                                     relay_on_vehicle=self._on_vehicle)
+                                     relay_on_vehicle=self._on_vehicle, second_config=second)
         self._lock = threading.Lock()
         self._model = None
         self._worker = ThreadPoolExecutor(max_workers=1)
@@ -228,7 +239,8 @@ class SysidNode(Node):
         if msg.channel != ControllerOverride.CHANNEL_Z:
             return
         with self._lock:
-            out = self._session.applied(_stamp_s(msg.header), bool(msg.active), float(msg.command))
+            beta = float(msg.mrft_beta) if msg.mode == ControllerOverride.MODE_MRFT else math.nan
+            out = self._session.applied(_stamp_s(msg.header), bool(msg.active), float(msg.command), beta)
         if out is not None:
             self._apply(out)
 
@@ -240,7 +252,7 @@ class SysidNode(Node):
         self._apply(out, stamp_s)
         if self._on_vehicle and out.active and stamp_s - self._last_request_stamp_s >= REQUEST_PERIOD_S:
             self._last_request_stamp_s = stamp_s
-            self._publish_override(True, self._session.relay_config.h)
+            self._publish_override(True, self._session.current_config.h)
 
     def _on_start(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
         with self._lock:
@@ -263,7 +275,7 @@ class SysidNode(Node):
             self._session.start(now)
         self._idle_subscriptions(False)
         if self._on_vehicle:
-            self._publish_override(True, self._session.relay_config.h)
+            self._publish_override(True, self._session.current_config.h)
         resp.success, resp.message = True, (f'MRFT started: {self._session.limits.max_duration_s:g} s, '
                                             'result on sysid/result')
         self.get_logger().info(resp.message)
@@ -275,7 +287,7 @@ class SysidNode(Node):
         if out is not None:
             self._apply(out)
         elif self._on_vehicle and self._session.running:
-            self._publish_override(True, self._session.relay_config.h)   # keeps the vehicle's relay alive
+            self._publish_override(True, self._session.current_config.h)   # keeps the vehicle's relay alive
         if self._release_left > 0:
             self._publish_override(False, 0.0)
             self._release_left -= 1
@@ -322,7 +334,7 @@ class SysidNode(Node):
         m.active = bool(active)
         m.command = float(command)
         if self._on_vehicle:
-            cfg = self._session.relay_config
+            cfg = self._session.current_config
             m.mode = ControllerOverride.MODE_MRFT
             m.mrft_beta, m.mrft_noise_band = float(cfg.beta), float(cfg.noise_band)
             m.mrft_min_switch_interval_s = float(cfg.min_switch_interval_s)
@@ -340,8 +352,10 @@ class SysidNode(Node):
         m.relay_amplitude_h = float(cfg.h)
         m.beta = float(cfg.beta)
         m.normalisation_g = math.nan
-        osc = res.oscillation
-        if osc is not None and osc.converged:
+        steady = [x for x in res.experiments if x.oscillation.converged]
+        if steady:   # the first experiment that reached a steady oscillation (h and beta are its own)
+            osc = steady[0].oscillation
+            m.relay_amplitude_h, m.beta = float(steady[0].h), float(steady[0].beta)
             m.oscillation_amplitude_a0 = float(osc.a0)
             m.oscillation_frequency_rad_s = float(osc.omega0_rad_s)
             m.oscillation_duration_s = float(osc.t_end_s - osc.t_start_s)
@@ -413,6 +427,19 @@ class SysidNode(Node):
         finally:
             self._worker.shutdown(wait=False, cancel_futures=True)
             super().destroy_node()
+
+
+def start_action(replies: list) -> Any:
+    """A ``run_flight`` action (``fn(group, node)``) that calls sysid/start once from the monitor node; the
+    replies are appended to ``replies`` (the flight tests and the benchmark retry it at a few times)."""
+    def start_identification(group, node) -> str:
+        if any(r.success for r in replies):
+            return 'already running'
+        client = node.create_client(Trigger, 'sysid/start')
+        client.wait_for_service(timeout_sec=5.0)
+        client.call_async(Trigger.Request()).add_done_callback(lambda f: replies.append(f.result()))
+        return 'sysid/start called'
+    return start_identification
 
 
 def main(args: list[str] | None = None) -> None:

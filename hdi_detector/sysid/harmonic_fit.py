@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hdi_detector.sysid.least_squares import levenberg_marquardt
 from hdi_detector.sysid.plant_model import PlantParams, frequency_response
 
 
@@ -55,31 +56,8 @@ def fit_harmonics(points: list[HarmonicPoint], initial: PlantParams, max_iter: i
         for i, n in enumerate(names):
             if n in bounds:
                 lo[i], hi[i] = np.log(bounds[n][0]), np.log(bounds[n][1])
-    p = np.clip(p, lo, hi)
+    p = levenberg_marquardt(lambda q: _residuals(q, w, u, y, scale), p, lo, hi, max_iter)
     r = _residuals(p, w, u, y, scale)
     cost = float(r @ r)
-    lam = 1e-2
-    for _ in range(max_iter):
-        jac = np.empty((r.size, 4))
-        for i in range(4):
-            dp = np.zeros(4)
-            dp[i] = 1e-6
-            jac[:, i] = (_residuals(p + dp, w, u, y, scale) - r) / 1e-6
-        jtj = jac.T @ jac
-        g = jac.T @ r
-        improved = False
-        for _ in range(10):
-            step = -np.linalg.solve(jtj + lam * np.diag(np.diag(jtj) + 1e-12), g)
-            p_new = np.clip(p + step, lo, hi)
-            r_new = _residuals(p_new, w, u, y, scale)
-            c_new = float(r_new @ r_new)
-            if c_new < cost:
-                improved = True
-                p, r, cost = p_new, r_new, c_new
-                lam = max(lam / 3.0, 1e-9)
-                break
-            lam *= 4.0
-        if not improved or np.max(np.abs(step)) < 1e-7:
-            break
     k, t1, tp, tau = np.exp(p)
     return PlantParams(float(k), float(t1), float(tp), float(tau)), float(np.sqrt(cost / r.size))

@@ -15,6 +15,11 @@ Either way the input record comes from the vehicle's report of what it applied a
 the applied command to the measurement's capture stamp, without the transport. Without any report
 (a vehicle that does not echo), the session's own commands at the measurement stamps are used
 (relay on the node only; the transport delay is then inside the identified tau).
+
+Two experiments in one run (``second_config``): after half of ``max_duration_s`` the relay changes to
+the second settings (the vehicle's relay restarts on the new request; its reports carry the beta
+they were produced with). The record is then split there into two contiguous experiments, which
+``identify`` measures one by one and fits jointly in the time domain.
 """
 from __future__ import annotations
 
@@ -78,6 +83,7 @@ class SysidSession:
     relay_config: MrftConfig
     limits: SessionLimits = field(default_factory=SessionLimits)
     relay_on_vehicle: bool = False
+    second_config: MrftConfig | None = None
     phase: Phase = Phase.IDLE
     abort_reason: str = ''
     rejected_samples: int = 0
@@ -89,6 +95,8 @@ class SysidSession:
         self._u: list[float] = []          # own relay command per measurement (relay on the node)
         self._applied_t: list[float] = []  # the vehicle's report: command in force from stamp on
         self._applied_u: list[float] = []
+        self._applied_beta: list[float] = []
+        self._switched_at = math.nan       # stamp of the change to the second experiment
         self._t0 = math.nan
         self._last_meas_s = math.nan
 
@@ -121,9 +129,10 @@ class SysidSession:
         """Begin a run at now_s (the caller has checked the hover condition)."""
         if self.running:
             raise RuntimeError('a run is already in progress')
-        self._relay.reset()
+        self._relay = MrftRelay(self.relay_config)
         self._t, self._e, self._u = [], [], []
-        self._applied_t, self._applied_u = [], []
+        self._applied_t, self._applied_u, self._applied_beta = [], [], []
+        self._switched_at = math.nan
         self._t0 = now_s
         self._last_meas_s = now_s
         self.abort_reason = ''
@@ -152,7 +161,11 @@ class SysidSession:
             return StepOutput(active=True, command=self._last_command())
         if abs(z_error_m) > self.limits.max_excursion_m:
             return self.abort(f'altitude excursion {z_error_m:+.3f} m beyond {self.limits.max_excursion_m} m')
-        u = self.relay_config.h if self.relay_on_vehicle else self._relay.update(stamp_s, z_error_m)
+        if (self.second_config is not None and math.isnan(self._switched_at)
+                and stamp_s - self._t0 >= 0.5 * self.limits.max_duration_s):
+            self._switched_at = stamp_s
+            self._relay = MrftRelay(self.second_config)
+        u = self.current_config.h if self.relay_on_vehicle else self._relay.update(stamp_s, z_error_m)
         self._t.append(stamp_s)
         self._e.append(z_error_m)
         self._u.append(u)
@@ -162,13 +175,19 @@ class SysidSession:
             return StepOutput(active=False, ended=True)
         return StepOutput(active=True, command=u)
 
+    @property
+    def current_config(self) -> MrftConfig:
+        """The relay settings in force (the second experiment's after the change)."""
+        return self.relay_config if math.isnan(self._switched_at) else self.second_config
+
     def _last_command(self) -> float:
         if self.relay_on_vehicle:
-            return self.relay_config.h
+            return self.current_config.h
         return self._u[-1] if self._u else 0.0
 
-    def applied(self, stamp_s: float, active: bool, command: float) -> StepOutput | None:
-        """The vehicle's report (control/override_applied): ``command`` in force from ``stamp_s`` on.
+    def applied(self, stamp_s: float, active: bool, command: float, beta: float = math.nan) -> StepOutput | None:
+        """The vehicle's report (control/override_applied): ``command`` in force from ``stamp_s`` on
+        (``beta``: that of the relay that produced it, when the vehicle says).
 
         Recorded while a run is in progress; the vehicle ending a relay it runs aborts the run
         (returns the abort to publish), otherwise None.
@@ -187,6 +206,7 @@ class SysidSession:
             return None
         self._applied_t.append(float(stamp_s))
         self._applied_u.append(float(command))
+        self._applied_beta.append(float(beta))
         return None
 
     @property
@@ -228,15 +248,38 @@ class SysidSession:
         applied it and the Fourier integral of the held input is exact; samples before the first
         report are dropped.
         """
+        tt, ee, uu, _ = self._arrays()
+        return MrftRecord(tt, ee, uu, self.relay_config.h, self.relay_config.beta)
+
+    def records(self) -> list[MrftRecord]:
+        """The run as its experiments: one, or two contiguous ones split at the change of settings."""
+        tt, ee, uu, t_split = self._arrays()
+        if not math.isfinite(t_split):
+            return [MrftRecord(tt, ee, uu, self.relay_config.h, self.relay_config.beta)]
+        i = int(np.searchsorted(tt, t_split))
+        c1, c2 = self.relay_config, self.second_config
+        return [MrftRecord(tt[:i], ee[:i], uu[:i], c1.h, c1.beta), MrftRecord(tt[i:], ee[i:], uu[i:], c2.h, c2.beta)]
+
+    def _arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """(t, e, u, stamp from which the second experiment's input is in force, nan if none)."""
         t, e = np.array(self._t), np.array(self._e)
         if not self._applied_t:
-            return MrftRecord(t, e, np.array(self._u), self.relay_config.h, self.relay_config.beta)
-        at, au = np.array(self._applied_t), np.array(self._applied_u)
+            return t, e, np.array(self._u), self._switched_at
+        at, au, ab = np.array(self._applied_t), np.array(self._applied_u), np.array(self._applied_beta)
         keep = (at >= (t[0] if t.size else np.inf)) & (at <= (t[-1] if t.size else -np.inf))
         tt = np.union1d(t[t >= at[0]], at[keep])
         ee = np.interp(tt, t, e) if t.size else tt * np.nan
         idx = np.searchsorted(at, tt, side='right') - 1
-        return MrftRecord(tt, ee, au[idx], self.relay_config.h, self.relay_config.beta)
+        t_split = math.nan
+        if math.isfinite(self._switched_at):
+            # The vehicle's first report from the second relay (by its beta), else the first one after the change.
+            second = np.flatnonzero(np.isclose(ab, self.second_config.beta) & (at >= self._switched_at))
+            if self.relay_on_vehicle and self.second_config.beta != self.relay_config.beta and second.size:
+                t_split = float(at[second[0]])
+            else:
+                after = np.flatnonzero(at >= self._switched_at)
+                t_split = float(at[after[0]]) if after.size else math.nan
+        return tt, ee, au[idx], t_split
 
     def finish(self, model=None) -> IdentificationResult:
         """Identify from the recorded run (call after the run ended; heavy: not in a callback)."""
@@ -246,4 +289,4 @@ class SysidSession:
             return IdentificationResult(False, 'too few measurements recorded')
         if self.relay_on_vehicle and not self._applied_t:
             return IdentificationResult(False, 'the vehicle did not report the relay output (control/override_applied)')
-        return identify([self.record()], model)
+        return identify(self.records(), model)

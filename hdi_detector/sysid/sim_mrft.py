@@ -8,6 +8,8 @@ measured height (the simulator's ``tau_measured_s``).
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from hdi_detector.sysid.identify import MrftRecord
@@ -46,3 +48,39 @@ def run_mrft_on_sim(platform: str, config: MrftConfig, duration_s: float, rng: n
             u_rec.append(u)
     sim.set_override(CHANNEL_Z, False)
     return MrftRecord(np.array(t_rec), np.array(e_rec), np.array(u_rec), config.h, config.beta)
+
+
+def run_session_on_sim(platform: str, first: MrftConfig, second: MrftConfig | None, duration_s: float,
+                       rng: np.random.Generator, settle_s: float = 1.5, altitude_m: float = 1.0,
+                       max_error_m: float = 0.25) -> list[MrftRecord]:
+    """The live pipeline in process: the relay on the vehicle (``VehicleRelay`` on each mocap arrival, as
+    sim_node runs it) and the node's ``SysidSession`` (measurements on their capture stamps, the input from
+    the vehicle's reports, the second experiment after half the run); returns the session's records."""
+    from hdi_detector.sim import CHANNEL_Z, Simulator
+    from hdi_detector.sysid.session import SessionLimits, SysidSession
+    from hdi_detector.sysid.vehicle_relay import VehicleRelay
+
+    sim = Simulator(platform, hover_scenario(settle_s + duration_s + 1.0, altitude_m), rng, record=False)
+    session = SysidSession(first, SessionLimits(max_duration_s=duration_s, max_excursion_m=max_error_m),
+                           relay_on_vehicle=True, second_config=second)
+    vehicle = VehicleRelay()
+    while session.phase.value in ('idle', 'running') and sim.t_s < settle_s + duration_s + 0.5:
+        sim.step()
+        if sim.t_s >= settle_s and session.phase.value == 'idle':
+            session.start(sim.t_s)
+        for sample in sim.mocap_out:
+            if session.running:   # the node: record, refresh the request (no transport delay here)
+                out = session.update(sample[0], altitude_m - sample[3], sim.t_s)
+                vehicle.request(sim.t_s, out.active, session.current_config if out.active else None, max_error_m)
+                if not out.active:
+                    sim.set_override(CHANNEL_Z, False)
+        if vehicle.running:   # the vehicle: its relay on the sample that arrived
+            for sample in sim.mocap_out or (None,):
+                step = vehicle.step(sim.t_s, None if sample is None else altitude_m - sample[3])
+                if step.ended:
+                    sim.set_override(CHANNEL_Z, False)
+                    session.applied(sim.t_s, False, 0.0, math.nan)
+                elif step.command is not None:
+                    sim.set_override(CHANNEL_Z, True, step.command)
+                    session.applied(sim.t_s, True, step.command, vehicle.config.beta)
+    return session.records()
