@@ -154,9 +154,10 @@ def test_train_cli_loo_recipe_and_paper_split(tmp_path, capsys):
     tiny = ['--rate-hz', '50', '--epochs', '2', '--units', '8', '--layers', '1', '--optimizers', 'adam',
             '--lr', '1e-2', '--window-s', '2', '--stride-s', '1', '--feature-sets', 'six', '--quiet']
     assert main([*paths, '--loo', '--trials', '0', '--recipe', 'real-twist', '--ensemble', '2', '--refit',
-                 '--max-gap-s', '0.1', '--noise-std', '0.05', '--report', str(tmp_path / 'loo'), *tiny]) == 0
+                 '--max-gap-s', '0.1', '--noise-std', '0.05', '--calibrate', '--report', str(tmp_path / 'loo'), *tiny]) == 0
     report = (tmp_path / 'loo' / 'report.md').read_text()
     assert 'ensemble of 2 seeds' in report and 'refit on whole training flights' in report
+    assert 'class prior calibrated' in report
     assert 'Pooled per-step accuracy' in capsys.readouterr().out
     assert main([*paths, '--paper-split', '--trials', '0', '--paper-window-s', '0.5', *tiny]) == 0
     assert 'Paper protocol' in capsys.readouterr().out

@@ -57,6 +57,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument('--ensemble', type=int, default=None, help='networks per model (seeds), probabilities averaged')
     g.add_argument('--refit', action='store_true', default=None,
                    help='retrain the chosen network(s) on training + validation data for the chosen epochs')
+    g.add_argument('--calibrate', action='store_true', default=None,
+                   help='shift the class prior (head biases) to the best per-step accuracy on validation')
     g.add_argument('--noise-std', type=float, default=None, help='Gaussian noise on training windows (z units)')
     g.add_argument('--scale-jitter', type=float, default=None, help='per-window feature gain in [1-a, 1+a]')
     g.add_argument('--time-warp', type=float, default=None, help='training flights replayed at speed [1-a, 1+a]')
@@ -64,6 +66,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument('--ignore-offset-s', type=float, default=None, help='first seconds after each event out of the loss')
     g.add_argument('--weight-decay', type=float, default=None)
     g.add_argument('--dropout', type=float, default=None, help='between stacked LSTM layers')
+    g.add_argument('--warmup-s', type=float, default=None,
+                   help='leading seconds of each training window out of the loss (default 0.3; the recipe: 0, '
+                        'so the network also learns to answer from a zero state, as the detector starts)')
     g.add_argument('--max-gap-s', type=float, default=None,
                    help='cut flights at gaps longer than this (the detector resets its state there; its default '
                         'is 0.1 s): no training window spans one, evaluation restarts after one (default 0: off)')
@@ -96,15 +101,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 DEFAULTS = {'feature_sets': ','.join(PAPER_SETS), 'layers': ','.join(map(str, LAYERS)),
             'units': ','.join(map(str, UNITS)), 'optimizers': ','.join(OPTIMIZERS), 'lr': '3e-4,3e-3',
-            'objective': 'accuracy', 'ensemble': 1, 'refit': False, 'noise_std': 0.0, 'scale_jitter': 0.0,
+            'objective': 'accuracy', 'ensemble': 1, 'refit': False, 'calibrate': False, 'noise_std': 0.0, 'scale_jitter': 0.0,
             'time_warp': 0.0, 'ignore_onset_s': 0.0, 'ignore_offset_s': 0.0, 'weight_decay': 0.0, 'dropout': 0.0,
-            'max_gap_s': 0.0}
+            'max_gap_s': 0.0, 'warmup_s': 0.3}
 RECIPES: dict[str, dict] = {
     # Chosen by leave-one-flight-out on the five real QDrone twist flights with every choice made inside
     # the folds (see README, "Real QDrone flights"); the first value of each list is the network trained
     # when --trials 0.
     'real-twist': {'feature_sets': 'six', 'layers': '1', 'units': '100', 'optimizers': 'adam', 'lr': '2e-3',
-                   'objective': 'balanced_accuracy', 'ensemble': 5},
+                   'objective': 'balanced_accuracy', 'max_gap_s': 0.1, 'warmup_s': 0.0, 'noise_std': 0.1,
+                   'scale_jitter': 0.2, 'time_warp': 0.15, 'ensemble': 3, 'calibrate': True},
 }
 
 
@@ -135,7 +141,7 @@ def _base(args) -> TrainConfig:
                        dropout=args.dropout, weight_decay=args.weight_decay, noise_std=args.noise_std,
                        scale_jitter=args.scale_jitter, time_warp=args.time_warp,
                        ignore_onset_s=args.ignore_onset_s, ignore_offset_s=args.ignore_offset_s,
-                       max_gap_s=args.max_gap_s)
+                       max_gap_s=args.max_gap_s, warmup_s=args.warmup_s)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -180,11 +186,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.loo:
         out_dir = args.report or args.out.with_suffix('.loo')
         folds = leave_one_flight_out(tables, base, classes, args.trials, space, out_dir, log=log,
-                                     members=args.ensemble, refit=args.refit)
+                                     members=args.ensemble, refit=args.refit, calibrate=args.calibrate)
         evals = [f.evaluation for f in folds]
         recipe = (f'; recipe {args.recipe}' if args.recipe else '') + \
             (f'; ensemble of {args.ensemble} seeds' if args.ensemble > 1 else '') + \
-            ('; refit on whole training flights' if args.refit else '')
+            ('; refit on whole training flights' if args.refit else '') + \
+            ('; class prior calibrated on validation' if args.calibrate else '')
         pre = (f'Leave-one-flight-out over {len(tables)} flights; search of {args.trials} trials per fold '
                f'(space: layers {space.layers}, units {space.units}, optimisers {list(space.optimizers)}, feature '
                f'sets {list(space.feature_sets)}), inner validation = last 30% of each training flight{recipe}; '
@@ -218,9 +225,9 @@ def main(argv: list[str] | None = None) -> int:
     log(f'train: best trial {study.best_trial.number} value {study.best_value:.4f}: {cfg}')
     budget = {'pull': args.pull_latency_budget_s} if 'pull' in classes else None
     best_path = trial_dir / f'trial_{study.best_trial.number}.pt'
-    if args.ensemble > 1 or args.refit:  # more seeds of the chosen network and/or a refit on train + val
+    if args.ensemble > 1 or args.refit or args.calibrate:  # more seeds / prior calibration / refit on train + val
         res, n = fit_and_confirm(cfg, tables, val, classes, budget, members=args.ensemble,
-                                 refit_on=[*tables, *val] if args.refit else None)
+                                 refit_on=[*tables, *val] if args.refit else None, calibrate=args.calibrate)
     elif best_path.is_file():  # this worker (or a shared folder) kept the best trial's network
         art = load_artifact(best_path)
         ua = study.best_trial.user_attrs
