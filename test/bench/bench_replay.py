@@ -29,10 +29,8 @@ REPO = Path(__file__).resolve().parents[2]
 STAGES = ('read', 'estimator', 'estimator_features', 'detector')
 
 
-def measure(bags: list[str]) -> dict:
-    """One run over ``bags`` in this process: per bag replay CPU/wall time and per-stage CPU time."""
-    import math
-
+def measure(bags: list[str], stages: bool = True) -> dict:
+    """One run over ``bags`` in this process: per bag replay CPU/wall time and (``stages``) per-stage CPU time."""
     import torch
     torch.set_num_threads(1)
     from hdi_detector import pipeline
@@ -51,6 +49,8 @@ def measure(bags: list[str]) -> dict:
         r = replay_bag(Path(bag), art, n)
         c1, w1 = cpu(), wall()
         out['bags'][bag] = {'flight_s': r.flight_s, 'cpu_s': c1 - c0, 'wall_s': w1 - w0}
+        if not stages:
+            continue
         # Stages, each on its own (CPU time).
         t = cpu()
         streams = pipeline.read_streams(bag)
@@ -80,7 +80,6 @@ def measure(bags: list[str]) -> dict:
         for s in steps:
             det.step(s.stamp_s, names, s.values)
         out['stages']['detector'] += cpu() - t
-        assert math.isfinite(r.flight_s)
     return out
 
 
@@ -156,11 +155,11 @@ def main() -> None:
         jobs = os.cpu_count() or 1
         t0 = time.perf_counter()
         with ProcessPoolExecutor(jobs) as pool:
-            rows = list(pool.map(measure, [args.bags] * jobs))
+            rows = list(pool.map(measure, [args.bags] * jobs, [False] * jobs))
         wall = time.perf_counter() - t0
         flight_all = sum(r['flight_s'] for res in rows for r in res['bags'].values())
         print(f'{jobs} worker processes: {flight_all:.1f} s of flight in {wall:.2f} s wall = {flight_all / wall:.1f}x '
-              'real time (each worker imports torch, loads the model and also times the stages)')
+              'real time (each worker imports torch and loads the model)')
     print(f'load average after: {" ".join(f"{x:.1f}" for x in os.getloadavg())}')
 
 
