@@ -112,3 +112,17 @@ def test_hover_motor_level_window_and_rejections():
     assert h.level == pytest.approx(0.65)
     with pytest.raises(ValueError):
         HoverMotorLevel(0.0)
+
+
+def test_one_late_timer_tick_after_a_stall_does_not_abort():
+    """A stalled node may run its timer before the measurements queued meanwhile: one tick past the timeout
+    followed by a measurement is not a gap; two ticks in a row are."""
+    s = SysidSession(MrftConfig(h=5.0, beta=-0.5), SessionLimits(measurement_timeout_s=0.1))
+    s.start(0.0)
+    s.update(0.004, 0.0, received_s=0.004)
+    assert s.tick(0.5) is None               # the stale tick
+    s.update(0.008, 0.0, received_s=0.5)     # the queued sample, processed right after
+    assert s.tick(0.52) is None and s.running
+    assert s.tick(0.7) is None               # a real gap: the first strike ...
+    out = s.tick(0.72)                       # ... and the second
+    assert out is not None and out.ended and 'no z measurement' in out.abort_reason

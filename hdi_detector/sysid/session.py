@@ -99,6 +99,7 @@ class SysidSession:
         self._switched_at = math.nan       # stamp of the change to the second experiment
         self._t0 = math.nan
         self._last_meas_s = math.nan
+        self._timeout_strikes = 0
 
     @staticmethod
     def check_hover(limits: SessionLimits, now_s: float, state_stamp_s: float | None, speed_mps: float,
@@ -135,6 +136,7 @@ class SysidSession:
         self._switched_at = math.nan
         self._t0 = now_s
         self._last_meas_s = now_s
+        self._timeout_strikes = 0
         self.abort_reason = ''
         self.phase = Phase.RUNNING
 
@@ -234,8 +236,14 @@ class SysidSession:
         if not self.running:
             return None
         if now_s - self._last_meas_s > self.limits.measurement_timeout_s:
-            return self.abort(f'no z measurement for {now_s - self._last_meas_s:.3f} s '
-                              f'(max {self.limits.measurement_timeout_s} s)')
+            # Only on the second tick in a row: after the node itself stalls (a loaded computer), the executor
+            # may run this timer before the measurements queued meanwhile; they arrive before the next tick.
+            self._timeout_strikes += 1
+            if self._timeout_strikes >= 2:
+                return self.abort(f'no z measurement for {now_s - self._last_meas_s:.3f} s '
+                                  f'(max {self.limits.measurement_timeout_s} s)')
+            return None
+        self._timeout_strikes = 0
         if now_s - self._t0 > self.limits.max_duration_s + 1.0:
             return self.abort('run exceeded its duration without measurements to end it')
         return None
