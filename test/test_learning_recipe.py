@@ -161,3 +161,17 @@ def test_train_cli_loo_recipe_and_paper_split(tmp_path, capsys):
     assert 'Pooled per-step accuracy' in capsys.readouterr().out
     assert main([*paths, '--paper-split', '--trials', '0', '--paper-window-s', '0.5', *tiny]) == 0
     assert 'Paper protocol' in capsys.readouterr().out
+
+
+def test_recipe_artifact_is_an_ensemble_the_evaluate_cli_reads(tmp_path, capsys):
+    from hdi_detector.learning import evaluate_cli, train_cli
+    from hdi_detector.learning.dataset import save_feature_csv
+    paths = [str(save_feature_csv(_gappy(i), tmp_path / f'f{i}.csv')) for i in range(3)]
+    out = tmp_path / 'twist.pt'
+    assert train_cli.main([*paths[:2], '--val', paths[2], '--trials', '1', '--recipe', 'real-twist', '--rate-hz', '50',
+                           '--epochs', '2', '--units', '8', '--window-s', '2', '--quiet', '--out', str(out)]) == 0
+    art = load_artifact(out)
+    assert isinstance(art.model, HdiEnsemble) and len(art.model.members) == 3
+    assert art.meta.training['config']['max_gap_s'] == 0.1 and art.meta.training['config']['noise_std'] == 0.1
+    assert evaluate_cli.main([paths[2], '--model', str(out), '--max-gap-s', '0.1']) == 0
+    assert 'Pooled per-step accuracy' in capsys.readouterr().out

@@ -29,6 +29,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--confirmation-steps', type=int, default=0, help="n (0: the artifact's)")
     p.add_argument('--tolerance-s', type=float, default=0.5,
                    help='a confirmation up to this long after an event still detects it')
+    p.add_argument('--max-gap-s', type=float, default=0.0,
+                   help='restart the LSTM state after gaps longer than this, as the detector does (its default '
+                        '0.1 s); 0: run each flight straight through')
     p.add_argument('--normalisation-g', type=float, default=1.0, help='G applied to z_error_m of bags')
     p.add_argument('--report', type=Path, default=None, help='folder for report.md + PNGs')
     p.add_argument('--title', default='')
@@ -54,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
     n = args.confirmation_steps or art.meta.confirmation_steps
     try:
         evals = [evaluate_flight(art.model, art.norm_mean, art.norm_std, art.feature_names, art.class_names, t,
-                                 art.feature_rate_hz, n, args.tolerance_s) for t in tables]
+                                 art.feature_rate_hz, n, args.tolerance_s, max_gap_s=args.max_gap_s) for t in tables]
     except DatasetError as exc:
         print(f'evaluate: {exc}', file=sys.stderr)
         return 2
