@@ -11,6 +11,12 @@ estimator_node:
 feature_node:
   ros__parameters:
     normalisation_g: 1.0
+sysid_node:
+  ros__parameters:
+    # The altitude PD gains this vehicle flies (the simulator profiles' kp_z / kd_z): G (eq 23) compares
+    # closed loops, so it needs the flown gains, not the MRFT-tuned ones (0 = use the tuned gains).
+    platform_kp: 40.0
+    platform_kd: 18.0
 gripper_node:
   ros__parameters:
     backend: dynamixel

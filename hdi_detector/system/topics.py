@@ -22,6 +22,7 @@ PIPELINE_TOPICS: dict[str, str] = {
     'gripper/state': 'hdi_detector_msgs/msg/GripperState',
     'control/hold_position': 'std_msgs/msg/Bool',
     'control/override': 'hdi_detector_msgs/msg/ControllerOverride',
+    'control/override_applied': 'hdi_detector_msgs/msg/ControllerOverride',
     'sysid/result': 'hdi_detector_msgs/msg/SystemIdentification',
 }
 ALL_TOPICS: dict[str, str] = {**SENSOR_TOPICS, **GROUND_TRUTH_TOPICS, **PIPELINE_TOPICS}
