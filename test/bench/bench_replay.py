@@ -97,6 +97,8 @@ def _best(runs: list[dict]) -> dict:
     best = {'bags': {b: {k: min(r['bags'][b][k] for r in runs) for k in ('cpu_s', 'wall_s')} | {
         'flight_s': bags[b]['flight_s']} for b in bags},
             'stages': {s: min(r['stages'][s] for r in runs) for s in STAGES}}
+    # Whole rounds too: the per-bag bests above pick each bag's luckiest round on a shared machine.
+    best['round_cpu_s'] = sorted(sum(b['cpu_s'] for b in r['bags'].values()) for r in runs)
     return best
 
 
@@ -110,6 +112,9 @@ def _report(label: str, best: dict) -> tuple[float, float, float]:
     cpu_s = sum(r['cpu_s'] for r in best['bags'].values())
     wall_s = sum(r['wall_s'] for r in best['bags'].values())
     print(f'  {"all":28s} {flight:9.1f} {cpu_s:7.3f} {flight / cpu_s:8.1f} {wall_s:7.3f} {flight / wall_s:8.1f}')
+    rounds = best['round_cpu_s']
+    print(f'  whole rounds (all bags, CPU): best {flight / rounds[0]:.1f}x, median {flight / rounds[len(rounds) // 2]:.1f}x, '
+          f'worst {flight / rounds[-1]:.1f}x real time')
     st = best['stages']
     ext = st['estimator_features'] - st['estimator']
     print(f'  stages (CPU s, x real time): read + decode {st["read"]:.3f} ({flight / st["read"]:.0f}x), '
