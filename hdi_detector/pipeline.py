@@ -12,8 +12,10 @@ Labels: each feature step gets the latest ``ground_truth/interaction`` label sta
 """
 from __future__ import annotations
 
+import contextlib
+import gc
 import math
-
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -139,6 +141,23 @@ def run_streams(streams: BagStreams, extractor: FeatureExtractor, estimator=None
     return steps
 
 
+@contextlib.contextmanager
+def cyclic_gc_paused() -> Iterator[None]:
+    """Pause Python's cyclic garbage collector for a bag's worth of streaming (refcounting still frees).
+
+    The offline path allocates ~10^5 short-lived tuples per flight; they trigger full collections that
+    walk the whole heap (with torch loaded, ~2x10^5 objects: ~0.1 s each, a quarter of a short bag's
+    replay). The loops create no reference cycles, so nothing accumulates; collection resumes after.
+    """
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
+
+
 def label_steps(step_stamps_s: np.ndarray, label_stamp_s: np.ndarray | None, labels: np.ndarray | None) -> np.ndarray:
     """Latest label stamped at or before each step (0 'none' before the first / without labels)."""
     if label_stamp_s is None or labels is None or len(labels) == 0:
@@ -152,10 +171,11 @@ def features_from_bag(path: str | Path, feature_set: str = 'six_ez', rate_hz: fl
                       normalisation_g: float = 1.0, estimator_params=None) -> FeatureTable:
     """The labelled feature table of one bag (see the module docstring)."""
     from hdi_detector.estimation import Estimator
-    streams = read_streams(path)
-    extractor = FeatureExtractor(feature_set, rate_hz, normalisation_g)
-    estimator = Estimator(estimator_params) if estimator_params is not None else Estimator()
-    steps = run_streams(streams, extractor, estimator)
+    with cyclic_gc_paused():
+        streams = read_streams(path)
+        extractor = FeatureExtractor(feature_set, rate_hz, normalisation_g)
+        estimator = Estimator(estimator_params) if estimator_params is not None else Estimator()
+        steps = run_streams(streams, extractor, estimator)
     names = extractor.names
     t = np.array([st.stamp_s for st in steps], dtype=np.float64)
     values = np.stack([st.values for st in steps]) if steps else np.zeros((0, len(names)))

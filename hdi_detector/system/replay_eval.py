@@ -48,7 +48,7 @@ def replay_bag(path: Path, artifact, confirmation_steps: int, max_gap_s: float =
     from hdi_detector.learning.evaluation import FlightEval, to_interaction
     from hdi_detector.learning.metrics import event_metrics
     from hdi_detector.learning.train import accuracies
-    from hdi_detector.pipeline import features_from_bag
+    from hdi_detector.pipeline import cyclic_gc_paused, features_from_bag
 
     c0, t0 = time.process_time(), time.perf_counter()
     table = features_from_bag(path, artifact.feature_set, artifact.feature_rate_hz, normalisation_g)
@@ -56,7 +56,8 @@ def replay_bag(path: Path, artifact, confirmation_steps: int, max_gap_s: float =
     detector = StreamingDetector(artifact, confirmation_steps, max_gap_s)
     names = tuple(artifact.feature_names)  # the detector compares names as a tuple on every step
     values = table.select(names)
-    results = [detector.step(t, names, v) for t, v in zip(table.t_s, values)]
+    with cyclic_gc_paused():
+        results = [detector.step(t, names, v) for t, v in zip(table.t_s, values)]
     t2 = time.perf_counter()
     cn = tuple(artifact.class_names)
     n_cls = len(cn)
