@@ -13,6 +13,7 @@ after the n-consecutive confirmation), plus a Markdown report with plots.
 from __future__ import annotations
 
 import argparse
+import gc
 import sys
 import time
 from dataclasses import dataclass
@@ -43,12 +44,19 @@ class ReplayResult:
 def replay_bag(path: Path, artifact, confirmation_steps: int, max_gap_s: float = 0.1,
                normalisation_g: float = 1.0, tolerance_s: float = 0.5) -> ReplayResult:
     """Run one bag through estimator, features and the streaming detector; evaluate it."""
+    from hdi_detector.pipeline import cyclic_gc_paused
+    with cyclic_gc_paused():  # no full collection over the heap (torch's) in the middle of a bag
+        return _replay_bag(path, artifact, confirmation_steps, max_gap_s, normalisation_g, tolerance_s)
+
+
+def _replay_bag(path: Path, artifact, confirmation_steps: int, max_gap_s: float, normalisation_g: float,
+                tolerance_s: float) -> ReplayResult:
     from hdi_detector.detection import StreamingDetector
     from hdi_detector.learning.dataset import class_index
     from hdi_detector.learning.evaluation import FlightEval, to_interaction
     from hdi_detector.learning.metrics import event_metrics
     from hdi_detector.learning.train import accuracies
-    from hdi_detector.pipeline import cyclic_gc_paused, features_from_bag
+    from hdi_detector.pipeline import features_from_bag
 
     c0, t0 = time.process_time(), time.perf_counter()
     table = features_from_bag(path, artifact.feature_set, artifact.feature_rate_hz, normalisation_g)
@@ -56,8 +64,7 @@ def replay_bag(path: Path, artifact, confirmation_steps: int, max_gap_s: float =
     detector = StreamingDetector(artifact, confirmation_steps, max_gap_s)
     names = tuple(artifact.feature_names)  # the detector compares names as a tuple on every step
     values = table.select(names)
-    with cyclic_gc_paused():
-        results = [detector.step(t, names, v) for t, v in zip(table.t_s, values)]
+    results = [detector.step(t, names, v) for t, v in zip(table.t_s, values)]
     t2 = time.perf_counter()
     cn = tuple(artifact.class_names)
     n_cls = len(cn)
@@ -80,7 +87,9 @@ def _replay_worker(job: tuple) -> ReplayResult:
     torch.set_num_threads(1)
     from hdi_detector.learning.artifact import load_artifact
     bag, model, n, g = job
-    result = replay_bag(bag, load_artifact(model or None), n, normalisation_g=g)
+    art = load_artifact(model or None)
+    gc.freeze()  # torch and the model are here for good: later collections need not walk them
+    result = replay_bag(bag, art, n, normalisation_g=g)
     result.detections = []  # not needed by the CLI; keeps the pickle small
     return result
 
@@ -118,6 +127,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         art = load_artifact(args.model or None)
+        gc.freeze()  # torch and the model are here for good: later collections need not walk them
         bags = find_bags(args.bags)
         n = args.confirmation_steps or art.meta.confirmation_steps
         wall0 = time.perf_counter()

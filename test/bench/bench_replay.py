@@ -15,6 +15,7 @@ core. The load average is printed before and after.
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import os
 import subprocess
@@ -41,7 +42,8 @@ def measure(bags: list[str], stages: bool = True) -> dict:
     from hdi_detector.system.replay_eval import replay_bag
     art = load_artifact()
     n = art.meta.confirmation_steps
-    replay_bag(Path(bags[0]), art, n)  # warm-up: imports, typestore, first-call costs
+    replay_bag(Path(bags[0]), art, n)  # warm-up: imports, first-call costs
+    gc.freeze()  # as replay_eval does after loading the model
     cpu, wall = time.process_time, time.perf_counter
     out: dict = {'bags': {}, 'stages': dict.fromkeys(STAGES, 0.0)}
     for bag in bags:
