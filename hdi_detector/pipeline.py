@@ -102,7 +102,7 @@ def run_streams(streams: BagStreams, extractor: FeatureExtractor, estimator=None
     """Feed a bag's messages through estimator and extractor; ``on_state(EstimatorOutput)`` sees each state.
 
     Message by message as the nodes get them, through the methods the nodes call, on Python floats
-    (``Estimator.update_imu_floats``, ``FeatureExtractor.update_state_arrays``: the same arithmetic as
+    (``Estimator.update_imu_floats``, ``FeatureExtractor.update_state_floats``: the same arithmetic as
     ``update_imu`` / ``update_state`` without a numpy array per 1 kHz sample; tested equal).
     """
     if estimator is None:
@@ -118,7 +118,7 @@ def run_streams(streams: BagStreams, extractor: FeatureExtractor, estimator=None
     sp_t, sp_p, sp_yaw = s.setpoint_stamp_s.tolist(), s.setpoint_position_m.tolist(), s.setpoint_yaw_rad.tolist()
     motors_t, motors = s.motors_stamp_s.tolist(), s.motors.tolist()
     update_imu, update_mocap = estimator.update_imu_floats, estimator.update_mocap
-    update_state, update_motors = extractor.update_state_arrays, extractor.update_motors
+    update_state, update_motors = extractor.update_state_floats, extractor.update_motors
     update_setpoint = extractor.update_setpoint
     isfinite = math.isfinite
     for kind, i in zip(kinds.tolist(), index.tolist()):

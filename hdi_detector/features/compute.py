@@ -12,6 +12,9 @@ import numpy as np
 from hdi_detector.features.definitions import (ACCEL_NORM_XY, ACCEL_TILT_ANGLE, ALL_FEATURES, MOTOR_CCW, MOTOR_CW,
                                                TILT_NORM, YAW_ERROR, Z_ERROR)
 
+# step_feature_values returns its values in this order.
+assert ALL_FEATURES == (ACCEL_NORM_XY, TILT_NORM, ACCEL_TILT_ANGLE, YAW_ERROR, MOTOR_CW, MOTOR_CCW, Z_ERROR)
+
 
 def wrap_pi(angle_rad: np.ndarray) -> np.ndarray:
     """Wrap angles into [-pi, pi)."""
@@ -67,10 +70,11 @@ def compute_features(accel_world_mps2: np.ndarray, q_wxyz: np.ndarray, position_
     return out
 
 
-def step_features(accel_world_mps2, q_wxyz, position_m, setpoint_position_m, setpoint_yaw_rad: float,
-                  commands, normalisation_g: float = 1.0) -> dict[str, float]:
-    """``compute_features`` for one sample in plain Python floats (the extractor's per-step path: scalar
-    numpy costs microseconds per call). Same equations; tested equal to the vectorised version."""
+def step_feature_values(accel_world_mps2, q_wxyz, position_m, setpoint_position_m, setpoint_yaw_rad: float,
+                        commands, normalisation_g: float = 1.0) -> tuple[float, ...]:
+    """``compute_features`` for one sample in plain Python floats, in ``ALL_FEATURES`` order (the
+    extractor's per-step path: scalar numpy costs microseconds per call, a dict per step too). Same
+    equations; tested equal to the vectorised version."""
     ax, ay = float(accel_world_mps2[0]), float(accel_world_mps2[1])
     w, x, y, z = (float(v) for v in q_wxyz)
     inv = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
@@ -80,12 +84,17 @@ def step_features(accel_world_mps2, q_wxyz, position_m, setpoint_position_m, set
     d = abs((d + math.pi) % (2.0 * math.pi) - math.pi)
     yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
     e_yaw = (float(setpoint_yaw_rad) - yaw + math.pi) % (2.0 * math.pi) - math.pi
-    return {
-        ACCEL_NORM_XY: math.hypot(ax, ay),
-        TILT_NORM: math.hypot(ex, ey),
-        ACCEL_TILT_ANGLE: min(d, math.pi),
-        YAW_ERROR: e_yaw,
-        MOTOR_CW: 0.5 * (float(commands[0]) + float(commands[2])),
-        MOTOR_CCW: 0.5 * (float(commands[1]) + float(commands[3])),
-        Z_ERROR: (float(setpoint_position_m[2]) - float(position_m[2])) * float(normalisation_g),
-    }
+    return (math.hypot(ax, ay),                                    # accel_norm_xy
+            math.hypot(ex, ey),                                    # tilt_norm
+            min(d, math.pi),                                       # accel_tilt_angle_rad
+            e_yaw,                                                 # yaw_rad
+            0.5 * (float(commands[0]) + float(commands[2])),       # motor_cw
+            0.5 * (float(commands[1]) + float(commands[3])),       # motor_ccw
+            (float(setpoint_position_m[2]) - float(position_m[2])) * float(normalisation_g))  # z_error_m
+
+
+def step_features(accel_world_mps2, q_wxyz, position_m, setpoint_position_m, setpoint_yaw_rad: float,
+                  commands, normalisation_g: float = 1.0) -> dict[str, float]:
+    """``step_feature_values`` as {name: value}."""
+    return dict(zip(ALL_FEATURES, step_feature_values(accel_world_mps2, q_wxyz, position_m, setpoint_position_m,
+                                                      setpoint_yaw_rad, commands, normalisation_g)))

@@ -27,8 +27,8 @@ from typing import Protocol
 
 import numpy as np
 
-from hdi_detector.features.compute import step_features
-from hdi_detector.features.definitions import MOTOR_CCW, MOTOR_CW, YAW_ERROR, Z_ERROR, feature_names
+from hdi_detector.features.compute import step_feature_values
+from hdi_detector.features.definitions import ALL_FEATURES, MOTOR_CCW, MOTOR_CW, YAW_ERROR, Z_ERROR, feature_names
 
 DEFAULT_RATE_HZ = 100.0
 """Default feature rate. The force signatures last 0.3 to 1.6 s and the vehicle's closed loop responds
@@ -68,6 +68,7 @@ class FeatureExtractor:
             raise ValueError(f'rate_hz must be in (0, 10000], got {rate_hz}')
         self.feature_set = feature_set
         self.names = feature_names(feature_set)
+        self._index = tuple(ALL_FEATURES.index(n) for n in self.names)
         self.rate_hz = float(rate_hz)
         self.period_ns = int(round(1e9 / self.rate_hz))
         self.max_state_age_ns = int(round(max_state_age_s * 1e9))
@@ -136,11 +137,15 @@ class FeatureExtractor:
     def update_state_arrays(self, stamp_s: float, q_wxyz, position_m, accel_world_mps2) -> list[FeatureStep]:
         """``update_state`` from plain arrays (q [w, x, y, z] body FLU -> world ENU; accel ENU, gravity removed)."""
         # Python floats, not numpy: this runs at the 1 kHz IMU rate and scalar numpy calls cost microseconds.
-        q = _floats(q_wxyz, 4)
-        p = _floats(position_m, 3)
-        a = _floats(accel_world_mps2, 3)
-        if not math.isfinite(stamp_s + sum(q) + sum(p) + sum(a)) or q[0] * q[0] + q[1] * q[1] + q[2] * q[2] \
-                + q[3] * q[3] < 1e-12:
+        return self.update_state_floats(float(stamp_s), _floats(q_wxyz, 4), _floats(position_m, 3),
+                                        _floats(accel_world_mps2, 3))
+
+    def update_state_floats(self, stamp_s: float, q: tuple[float, float, float, float],
+                            p: tuple[float, float, float], a: tuple[float, float, float]) -> list[FeatureStep]:
+        """``update_state`` from tuples of Python floats (q [w, x, y, z], position ENU, accel ENU gravity-free):
+        the form ``Estimator.update_imu_floats`` returns, so offline replay converts nothing."""
+        if not math.isfinite(stamp_s + q[0] + q[1] + q[2] + q[3] + p[0] + p[1] + p[2] + a[0] + a[1] + a[2]) \
+                or q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3] < 1e-12:
             self.rejections['non_finite_state'] += 1
             return []
         ns = _ns(stamp_s)
@@ -213,8 +218,8 @@ class FeatureExtractor:
                 self.rejections['stale_motors'] += 1
                 return None
             u = m[1]
-        f = step_features(accel, q, p, sp_p, sp_yaw, u, self._g)
-        values = np.array([f[n] for n in self.names], dtype=np.float64)
+        f = step_feature_values(accel, q, p, sp_p, sp_yaw, u, self._g)
+        values = np.array([f[i] for i in self._index], dtype=np.float64)
         values.setflags(write=False)
         return FeatureStep(stamp_s=b_ns * 1e-9, names=self.names, values=values)
 
