@@ -157,11 +157,7 @@ class FeatureExtractor:
             self._next_boundary_ns = _ceil_to(ns, self.period_ns)
         while ns > self._next_boundary_ns:
             b = self._next_boundary_ns
-            step = self._emit(b)
-            if step is not None:
-                steps.append(step)
-            self._accel_sum = [0.0, 0.0, 0.0]
-            self._accel_n = 0
+            self._close(b, steps)
             # Jump over boundaries that fall inside a gap in the state stream (counted, not emitted).
             nxt = b + self.period_ns
             last_ok = self._state[0] + self.max_state_age_ns if self._state is not None else b
@@ -177,13 +173,17 @@ class FeatureExtractor:
         acc[2] += a[2]
         self._accel_n += 1
         if ns == self._next_boundary_ns and self._held_inputs_reach(ns):
-            step = self._emit(ns)
-            if step is not None:
-                steps.append(step)
-            self._accel_sum = [0.0, 0.0, 0.0]
-            self._accel_n = 0
+            self._close(ns, steps)
             self._next_boundary_ns = ns + self.period_ns
         return steps
+
+    def _close(self, b_ns: int, steps: list[FeatureStep]) -> None:
+        """Emit boundary ``b_ns`` into ``steps`` (unless skipped) and start the next step's accel average."""
+        step = self._emit(b_ns)
+        if step is not None:
+            steps.append(step)
+        self._accel_sum = [0.0, 0.0, 0.0]
+        self._accel_n = 0
 
     def _held_inputs_reach(self, b_ns: int) -> bool:
         """True when the zero-order-held streams the features need have a sample stamped >= b_ns."""

@@ -35,7 +35,7 @@ from rclpy.qos import qos_profile_sensor_data  # noqa: E402
 from hdi_detector.detection.streaming import (DetectorConfigError, StreamingDetector,  # noqa: E402
                                               default_confirmation_steps)
 from hdi_detector.learning.artifact import ArtifactError, load_artifact  # noqa: E402
-from hdi_detector.nodes.sensor_loop import declare_io_loop, drain, spin_sensor_loop  # noqa: E402
+from hdi_detector.nodes.sensor_loop import declare_io_loop, drain, spin_node  # noqa: E402
 from hdi_detector_msgs.msg import Detection, Features  # noqa: E402
 
 NODE_NAME = 'detector_node'
@@ -168,10 +168,7 @@ def main(args: list[str] | None = None) -> int:
         except (ArtifactError, DetectorConfigError, InvalidParameterValueException, ValueError) as exc:
             rclpy.logging.get_logger(NODE_NAME).fatal(f'cannot start: {exc}')
             return EXIT_BAD_ARTIFACT
-        if node.io_loop == 'waitset':
-            spin_sensor_loop(node, node.stream_subscriptions, node.drain)
-        else:
-            rclpy.spin(node)
+        spin_node(node)
     except StreamMismatchError as exc:
         rclpy.logging.get_logger(NODE_NAME).fatal(f'refusing to run: {exc}')
         return EXIT_STREAM_MISMATCH

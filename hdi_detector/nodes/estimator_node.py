@@ -10,7 +10,8 @@ state_rate_hz period when that is set, all with the IMU sample's stamp):
   odom               nav_msgs/Odometry          world -> base_link pose, body-frame twist, covariances
   state/accel_world  geometry_msgs/Vector3Stamped linear acceleration, world ENU, gravity removed [m/s^2]
 Parameters: one per EstimatorParams field (same name, range and description), plus world_frame_id,
-base_frame_id, log_throttle_s, state_rate_hz and io_loop (hdi_detector.nodes.sensor_loop). Parameter changes apply at once without resetting the state.
+base_frame_id, log_throttle_s, state_rate_hz and io_loop (hdi_detector.nodes.sensor_loop). Parameter changes
+apply at once without resetting the state.
 
 Covariances (row-major 6x6, [x, y, z, rot x, rot y, rot z]): position and linear velocity from the position Kalman
 filter (isotropic, so identical in world and body frames); roll/pitch from EstimatorParams.tilt_sigma_rad (Madgwick
@@ -37,7 +38,7 @@ from sensor_msgs.msg import Imu
 
 from hdi_detector.estimation import Estimator, EstimatorParams
 from hdi_detector.estimation.decimation import StateDecimator
-from hdi_detector.nodes.sensor_loop import declare_io_loop, spin_sensor_loop, take
+from hdi_detector.nodes.sensor_loop import declare_io_loop, spin_node, take
 
 
 SENSOR_QUEUE_DEPTH = 200
@@ -110,7 +111,7 @@ class EstimatorNode(Node):
         self._pub_odom = self.create_publisher(Odometry, 'odom', qos_profile_sensor_data)
         self._pub_accel = self.create_publisher(Vector3Stamped, 'state/accel_world', qos_profile_sensor_data)
         # Sensor-data QoS (best effort, volatile) with a deeper queue: 200 ms of 1 kHz IMU survive the node being
-        # descheduled (a loaded machine) instead of being overwritten after 5 samples; _drain then catches up.
+        # descheduled (a loaded machine) instead of being overwritten after 5 samples; drain then catches up.
         sensor_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=SENSOR_QUEUE_DEPTH,
                                 reliability=qos_profile_sensor_data.reliability,
                                 durability=qos_profile_sensor_data.durability)
@@ -148,13 +149,13 @@ class EstimatorNode(Node):
     # ------------------------------------------------------------------ callbacks
     def _on_imu(self, msg: Imu) -> None:
         self._process_imu(msg)
-        self._drain()
+        self.drain()
 
     def _on_mocap(self, msg: PoseStamped) -> None:
         self._process_mocap(msg)
-        self._drain()
+        self.drain()
 
-    def _drain(self) -> None:
+    def drain(self) -> None:
         """Process what else has already arrived before handing back to the executor, in stamp order.
 
         rclpy's SingleThreadedExecutor costs more CPU per callback (it rebuilds its wait set each time) than the
@@ -287,6 +288,11 @@ class EstimatorNode(Node):
         self.get_logger().warning(f'{what} ({reason}); so far: {text}')
 
     @property
+    def stream_subscriptions(self) -> tuple:
+        """The IMU and mocap subscriptions (what the wait-set loop waits on)."""
+        return (self._imu_sub, self._mocap_sub)
+
+    @property
     def estimator(self) -> Estimator:
         """The estimator (tests and diagnostics read its counters)."""
         return self._estimator
@@ -300,10 +306,7 @@ def main(args: list[str] | None = None) -> None:
         node = EstimatorNode()
         # rclpy's experimental EventsExecutor (Jazzy) was tried and rejected: it delivered nothing to this node and
         # ignored SIGINT.
-        if node.io_loop == 'waitset':
-            spin_sensor_loop(node, (node._imu_sub, node._mocap_sub), node._drain)
-        else:
-            rclpy.spin(node)
+        spin_node(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, ParameterException) as exc:  # a parameter out of its range or inconsistent: say which

@@ -39,7 +39,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_
 from hdi_detector.features.definitions import FEATURE_SETS
 from hdi_detector.features.extractor import FeatureExtractor, FeatureStep
 from hdi_detector.features.state_pairing import StatePairer
-from hdi_detector.nodes.sensor_loop import declare_io_loop, drain, spin_sensor_loop
+from hdi_detector.nodes.sensor_loop import declare_io_loop, drain, spin_node
 from hdi_detector_msgs.msg import Features, MotorCommands
 
 INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200, reliability=ReliabilityPolicy.BEST_EFFORT,
@@ -101,7 +101,7 @@ class FeatureNode(Node):
         self._msg.names = list(self._extractor.names)
         self._msg.feature_rate_hz = float(rate_hz)
         self._pub = self.create_publisher(Features, 'features', OUTPUT_QOS)
-        # Setpoint and motors first: the executor serves ready subscriptions in creation order (and _drain
+        # Setpoint and motors first: the executor serves ready subscriptions in creation order (and drain
         # takes them first), so inputs stamped b that arrive with the state stamped b are in before it closes
         # step b.
         self._held_subs = (self.create_subscription(PoseStamped, 'setpoint', self._on_setpoint, INPUT_QOS),
@@ -204,10 +204,7 @@ def main(args: list[str] | None = None) -> None:
     node = None
     try:
         node = FeatureNode()
-        if node.io_loop == 'waitset':
-            spin_sensor_loop(node, node.stream_subscriptions, node.drain)
-        else:
-            rclpy.spin(node)
+        spin_node(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:  # a bad artifact / parameter: say so plainly, exit non-zero

@@ -17,6 +17,7 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
+import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.node import Node
 from rclpy.subscription import Subscription
@@ -84,3 +85,12 @@ def spin_sensor_loop(node: Node, subscriptions: Sequence[Subscription], drain_re
     finally:
         executor.remove_node(node)
         executor.shutdown()
+
+
+def spin_node(node: Node) -> None:
+    """Serve ``node`` with the loop its ``io_loop`` parameter names: the wait-set loop over its
+    ``stream_subscriptions``, drained by its ``drain()``, or plain ``rclpy.spin``."""
+    if node.io_loop == 'waitset':
+        spin_sensor_loop(node, node.stream_subscriptions, node.drain)
+    else:
+        rclpy.spin(node)
