@@ -110,3 +110,33 @@ def test_topics_arrive_and_gripper_open_drops_payload(rclpy_context, sim_proc):
     finally:
         peer.close()
     assert proc.poll() is None, sim_proc.log_text('sim_node')
+
+
+def test_sim_time_held_until_subscribers_match(rclpy_context, tmp_path):
+    """wait_for_subscribers: nothing of the flight is lost to discovery, the first IMU sample (t = 0) reaches the
+    subscriber that came up after the simulator; a bad entry or an unknown topic is refused at start-up."""
+    from sensor_msgs.msg import Imu
+
+    domain = int(os.environ['ROS_DOMAIN_ID'])
+    with ProcessGroup(tmp_path / 'logs', domain_id=domain) as group:
+        proc = group.start(NodeSpec('sim_node', 'sim_node', params={
+            'scenario': 'hover', 'real_time_factor': 1.0, 'wait_for_subscribers': ['imu/data_raw:1']}))
+        time.sleep(1.5)   # the simulator is up and would be 1.5 s into the flight without the wait
+        node = rclpy.create_node('late_subscriber', context=rclpy_context)
+        got: list = []
+        node.create_subscription(Imu, 'imu/data_raw', got.append, qos_profile_sensor_data)
+        executor = SingleThreadedExecutor(context=rclpy_context)
+        executor.add_node(node)
+        deadline = time.monotonic() + WAIT_S
+        while len(got) < 50 and time.monotonic() < deadline and proc.poll() is None:
+            executor.spin_once(timeout_sec=0.02)
+        executor.shutdown()
+        node.destroy_node()
+        assert len(got) >= 50, group.log_text('sim_node')
+        assert _stamp_s(got[0]) < 0.05, f'first sample at {_stamp_s(got[0]):.3f} s: the flight started unheard'
+        assert 'subscribers matched after' in group.log_text('sim_node')
+        for bad in (['imu/data_raw:0'], ['no/such_topic']):
+            spec = NodeSpec('sim_bad', 'sim_node', params={'scenario': 'hover', 'wait_for_subscribers': bad})
+            bad_proc = group.start(spec)
+            assert bad_proc.wait(timeout=WAIT_S) == 1, group.log_text('sim_bad')
+            assert 'wait_for_subscribers' in group.log_text('sim_bad')

@@ -22,6 +22,7 @@ GRIPPER_FAULT = 5
 
 
 REAL_TIME_FACTOR = 0.5
+STOP_MARGIN_S = 0.3  # sim time between a stop requested by the monitor and the node's last recorded output
 
 
 def fly(tmp_path, scenario, platform='qdrone_payload', **kwargs):
@@ -75,8 +76,19 @@ def test_detector_restart_mid_flight_recovers(tmp_path):
 
     summary, data, tl = fly(tmp_path, 'demo_handover', actions=[(1.0, stop_detector), (2.0, start_detector)])
     det = data['detection']
-    assert not np.any((det.stamp_s > 1.05) & (det.stamp_s < 2.0)), 'no detections while the detector was down'
-    assert np.any(det.stamp_s > 2.0), 'the restarted detector publishes again'
+    # The stop is requested when the monitor's /clock passes 1.0 s. The monitor also records the bag (kHz of
+    # messages), so on a loaded machine both its clock and its recording lag the simulator: the detector's last
+    # steps before SIGINT may be stamped up to a few hundred ms after 1.0 s, and the recorder may lose the last
+    # ones still queued when the detector's writer goes away. What must hold: the detection stream has one
+    # outage, from about the stop (within STOP_MARGIN_S) until after the restart, with nothing in between.
+    (t_stop, _, _), (t_start, _, _) = summary['actions']
+    gaps = np.diff(det.stamp_s)
+    i = int(np.argmax(gaps))
+    silent_from_s, silent_to_s = det.stamp_s[i], det.stamp_s[i + 1]
+    assert silent_from_s < t_stop + STOP_MARGIN_S, f'detections until {silent_from_s:.2f} s, stop at {t_stop:.2f} s'
+    assert silent_from_s > t_stop - STOP_MARGIN_S, f'silent from {silent_from_s:.2f} s, before the stop'
+    assert silent_to_s > t_start, f'a detection at {silent_to_s:.2f} s, before the restart at {t_start:.2f} s'
+    assert np.count_nonzero(gaps > 0.1) == 1, 'one outage only: the restart itself'
     ok, why = handover_verdict(tl, max_latency_s=0.5)
     assert ok, f'{why}\n{summary["timeline"]}'
 

@@ -16,6 +16,7 @@ from hdi_detector.system.processes import NodeSpec, ProcessGroup
 from hdi_detector.system.replay_eval import find_bags, main as replay_main, replay_bag
 
 BAGS = REPO_ROOT / 'bags'
+WARM_UP_S = 0.5  # live and offline may differ before this (the live graph joins the bag late)
 
 
 def test_replay_eval_cli_prints_metrics_and_writes_report(tmp_path, capsys):
@@ -72,13 +73,19 @@ def test_live_detections_equal_offline_on_the_same_bag(tmp_path, rclpy_context):
     assert len(live) >= 0.85 * len(off_t), f'{len(live)} live detections for {len(off_t)} offline steps'
     common, i_off, i_live = np.intersect1d(np.round(off_t, 6), np.round(live_t, 6), return_indices=True)
     assert len(common) >= 0.85 * len(off_t)
-    agree = np.mean(off_cls[i_off] == live_cls[i_live])
-    assert agree >= 0.99, f'live and offline classes agree on {agree:.3f} of the steps'
+    # The live LSTM starts a step late: mocap arrives with its latency (the fix stamped 0 is logged at 2 ms, after
+    # three IMU samples), so live the first position, and the first feature step, come one step later than offline,
+    # where the streams merge by header stamp. Its class differs during the warm-up (about 0.15 s); compare after.
+    after = common > WARM_UP_S
+    same = off_cls[i_off] == live_cls[i_live]
+    agree = np.mean(same[after])
+    assert agree >= 0.99, (f'live and offline classes agree on {agree:.4f} of the steps after the warm-up; '
+                           f'they differ at {common[after & ~same].tolist()} s')
     live_conf = [round(t, 6) for t, m in zip(live_t, live) if m.confirmed and m.consecutive_steps == m.confirmation_steps]
     off_conf = [round(r.stamp_s, 6) for r in offline.detections if r is not None and r.newly_confirmed]
     # The live graph joins the bag a few steps late (discovery), so the first half second may differ; after
     # it, every confirmed event matches the offline one to within one feature step (mocap arrival order).
-    live_conf = [t for t in live_conf if t > 0.5]
-    off_conf = [t for t in off_conf if t > 0.5]
+    live_conf = [t for t in live_conf if t > WARM_UP_S]
+    off_conf = [t for t in off_conf if t > WARM_UP_S]
     assert len(live_conf) == len(off_conf) and len(off_conf) >= 2, (live_conf, off_conf)
     np.testing.assert_allclose(live_conf, off_conf, atol=1.01 / art.feature_rate_hz)

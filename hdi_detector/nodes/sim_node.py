@@ -106,6 +106,20 @@ class SimNode(Node):
             "Shut the node down when the scenario's duration is reached (else keep flying).",
             ParameterType.PARAMETER_BOOL)).value)
 
+        self._wait_for = self._subscriber_counts(list(self.declare_parameter('wait_for_subscribers', [''], _descriptor(
+            "Hold sim time at 0 until these published topics have matched subscribers: 'topic' (at least one) or "
+            "'topic:N' (at least N); empty = start at once. Without it the first second of a flight on a loaded "
+            "machine reaches nobody (DDS endpoint discovery).", ParameterType.PARAMETER_STRING_ARRAY)).value))
+        self.wait_settle_s = float(self.declare_parameter('wait_settle_s', 0.5, _descriptor(
+            'Hold this much longer once wait_for_subscribers have matched [s wall]: the publisher side matches first, '
+            'the subscriber side accepts samples only once it has matched the publisher too.',
+            ParameterType.PARAMETER_DOUBLE,
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=10.0, step=0.0)])).value)
+        self.wait_timeout_s = float(self.declare_parameter('wait_timeout_s', 30.0, _descriptor(
+            'Start anyway (with a warning) after waiting this long for wait_for_subscribers [s wall].',
+            ParameterType.PARAMETER_DOUBLE,
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=600.0, step=0.0)])).value)
+
         # Fault injection for tests and demos: sensor streams that stop for a while (sim time [start, end] s).
         self.imu_outage_s = self._outage('imu_outage_s', 'IMU stream stops (not published) in this sim-time window')
         self.mocap_outage_s = self._outage('mocap_outage_s', 'mocap stream stops in this sim-time window')
@@ -160,6 +174,9 @@ class SimNode(Node):
 
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._t0_wall = time.monotonic()
+        self._wait_started = self._t0_wall
+        self._matched_at: float | None = None
+        self._unmatched()   # refuses unknown topic names at start-up
         self._k0 = 0
         self._stats_wall = self._t0_wall
         self._stats_cpu = time.process_time()
@@ -251,9 +268,55 @@ class SimNode(Node):
         self._was_open = is_open
 
     # ----------------------------------------------------------------- stepping
+    @staticmethod
+    def _subscriber_counts(entries: list[str]) -> dict[str, int]:
+        counts: dict[str, int] = {}
+        for entry in (e.strip() for e in entries):
+            if not entry:
+                continue
+            topic, sep, n = entry.partition(':')
+            if sep and not (n.isdigit() and int(n) >= 1):
+                raise ValueError(f"wait_for_subscribers entry {entry!r} is not 'topic' or 'topic:N' with N >= 1")
+            counts[topic.strip('/')] = int(n) if sep else 1
+        return counts
+
+    def _unmatched(self) -> list[str]:
+        pubs = {'imu/data_raw': self._pub_imu, 'mocap/pose': self._pub_mocap, 'motor_commands': self._pub_motors,
+                'setpoint': self._pub_setpoint, 'ground_truth/odom': self._pub_odom,
+                'ground_truth/interaction': self._pub_label, 'clock': self._pub_clock}
+        unknown = [t for t in self._wait_for if t not in pubs]
+        if unknown:
+            raise ValueError(f'wait_for_subscribers names topics the simulator does not publish: {unknown}')
+        return [f'{t} ({pubs[t].get_subscription_count()}/{n})' for t, n in self._wait_for.items()
+                if pubs[t].get_subscription_count() < n]
+
+    def _waiting(self, now: float) -> bool:
+        """True while sim time is held for wait_for_subscribers; the wall origin moves with the wait."""
+        missing = self._unmatched()
+        waited_s = now - self._wait_started
+        if missing and waited_s < self.wait_timeout_s:
+            self._matched_at = None
+            self._t0_wall = now
+            return True
+        if not missing:
+            if self._matched_at is None:
+                self._matched_at = now
+            if now - self._matched_at < self.wait_settle_s:
+                self._t0_wall = now
+                return True
+        if missing:
+            self.get_logger().warning(f'starting after {waited_s:.1f} s without subscribers on {missing}')
+        else:
+            self.get_logger().info(f'subscribers matched after {waited_s:.2f} s: starting sim time')
+        self._wait_for = {}
+        self._t0_wall = now
+        return False
+
     def _tick(self) -> None:
         sim = self.sim
         now = time.monotonic()
+        if self._wait_for and self._waiting(now):
+            return
         target = self._k0 + int(((now - self._t0_wall) * self.rtf) / sim.dt_s)
         backlog = target - sim.k
         max_steps = int(self.max_lag_s * self.rtf / sim.dt_s)

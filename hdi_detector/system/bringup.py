@@ -78,14 +78,24 @@ def onboard_specs(platform: str, use_sim_time: bool, overrides: dict[str, dict[s
     return specs
 
 
+# The simulator's topics the onboard nodes subscribe to (estimator: IMU, mocap; feature node: motors, setpoint).
+SENSOR_SUBSCRIBERS = {'imu/data_raw': 1, 'mocap/pose': 1, 'motor_commands': 1, 'setpoint': 1}
+
+
 def sim_specs(platform: str, scenario: str, real_time_factor: float, servo_link: Path,
-              overrides: dict[str, dict[str, object]] | None = None) -> list[NodeSpec]:
-    """NodeSpecs of the simulated vehicle: sim_node and the simulated AX-12A on a pseudo-terminal."""
+              overrides: dict[str, dict[str, object]] | None = None,
+              subscribers: dict[str, int] | None = None) -> list[NodeSpec]:
+    """NodeSpecs of the simulated vehicle: sim_node and the simulated AX-12A on a pseudo-terminal.
+
+    sim_node holds sim time at 0 until each topic of ``subscribers`` has that many matched subscribers (default:
+    the onboard nodes' sensor inputs, one each), so the flight's first second is not lost to DDS discovery."""
     overrides = overrides or {}
+    subscribers = SENSOR_SUBSCRIBERS if subscribers is None else subscribers
     servo = NodeSpec(name='ax12_sim', executable='ax12_sim', ros_args=False,
                      extra_args=['--link', str(servo_link), *overrides.get('ax12_sim_args', [])])
     sim = NodeSpec(name='sim_node', executable='sim_node', params_files=[platform_params_file(platform)],
                    params={'platform': platform, 'scenario': scenario, 'real_time_factor': real_time_factor,
+                           'wait_for_subscribers': [f'{t}:{n}' for t, n in subscribers.items()] or [''],
                            **overrides.get('sim_node', {})})
     return [servo, sim]
 

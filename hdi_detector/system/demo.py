@@ -24,13 +24,17 @@ from rosgraph_msgs.msg import Clock
 
 from hdi_detector.bag_io import read_bag
 from hdi_detector.ros_env import enforce_loopback
-from hdi_detector.system.bringup import onboard_specs, sim_specs
+from hdi_detector.system.bringup import SENSOR_SUBSCRIBERS, onboard_specs, sim_specs
 from hdi_detector.system.processes import NodeSpec, ProcessGroup, wait_for
 from hdi_detector.system.topics import FLIGHT_RECORD_TOPICS
 from hdi_detector.system.timeline import build_timeline, format_timeline, handover_verdict, plot_flight
 
 DEFAULT_SCENARIO = 'demo_handover'
 STARTUP_NODES = ('estimator_node', 'feature_node', 'detector_node', 'gripper_node')
+# Recorded outputs of the onboard nodes, which exist before the simulator starts (the recorder must have matched
+# them by then): feature_node, detector_node, gripper_node; and of the optional nodes.
+ONBOARD_OUTPUTS = ('features', 'detection', 'gripper/state')
+EXTRA_OUTPUTS = {'sysid_node': ('control/override', 'sysid/result')}
 
 
 def scenario_duration_s(scenario: str) -> float:
@@ -67,9 +71,15 @@ def run_flight(out_dir: Path, platform: str, scenario: str, real_time_factor: fl
     node.create_subscription(Clock, '/clock', lambda m: sim_time.update(t=m.clock.sec + m.clock.nanosec * 1e-9), 10)
     try:
         # The recorder is a process of its own: at 1 kHz it must not share a GIL with anything.
-        group.start(NodeSpec('recorder', 'recorder', params={'bag': str(bag_path), 'use_sim_time': True,
-                                                             'topics': list(FLIGHT_RECORD_TOPICS)}))
-        servo, sim = sim_specs(platform, scenario, real_time_factor, servo_link, overrides)
+        recorder_ready = out_dir / 'recorder.ready'
+        recorder_ready.unlink(missing_ok=True)
+        group.start(NodeSpec('recorder', 'recorder', params={
+            'bag': str(bag_path), 'use_sim_time': True, 'topics': list(FLIGHT_RECORD_TOPICS),
+            'wait_for_publishers': list(ONBOARD_OUTPUTS) + [t for n in extra_nodes for t in EXTRA_OUTPUTS.get(n, ())],
+            'ready_file': str(recorder_ready)}))
+        # The recorder subscribes to every simulator topic too: two subscribers on the sensor streams.
+        subscribers = {**{t: n + 1 for t, n in SENSOR_SUBSCRIBERS.items()}, 'ground_truth/interaction': 1}
+        servo, sim = sim_specs(platform, scenario, real_time_factor, servo_link, overrides, subscribers)
         group.start(servo)
         if not wait_for(servo_link.exists, 15.0):
             raise RuntimeError(f'simulated AX-12A did not come up: {group.log_text("ax12_sim")[-2000:]}')
@@ -87,6 +97,10 @@ def run_flight(out_dir: Path, platform: str, scenario: str, real_time_factor: fl
         missing = set(wanted) - set(node.get_node_names())
         if missing:
             raise RuntimeError(f'nodes did not come up within 60 s: {sorted(missing)}')
+        # Known names are not matched endpoints: without this a loaded machine loses the first second of the
+        # onboard nodes' outputs from the record (seen: a detector stopped at 1 s left no detection in the bag).
+        if not wait_for(recorder_ready.exists, max(1.0, deadline - time.monotonic())):
+            raise RuntimeError(f'the recorder did not match the onboard publishers: {group.log_text("recorder")[-2000:]}')
         group.start(sim)
         wall_start = time.monotonic()
         last_print = -1.0

@@ -32,7 +32,9 @@ def _param_arg(name: str, value: object) -> str:
     if isinstance(value, bool):
         text = 'true' if value else 'false'
     elif isinstance(value, (list, tuple)):
-        text = '[' + ','.join(_param_text(v) for v in value) + ']'
+        # Strings in a list are YAML-quoted: 'imu/data_raw:2' or 'true' would not parse as strings otherwise.
+        text = '[' + ','.join("'" + v.replace("'", "''") + "'" if isinstance(v, str) else _param_text(v)
+                              for v in value) + ']'
     else:
         text = _param_text(value)
     return f'{name}:={text}'

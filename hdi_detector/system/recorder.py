@@ -42,6 +42,13 @@ class BagRecorder:
             self.counts[topic] += 1
         return write
 
+    def unmatched(self, topics: list[str]) -> list[str]:
+        """Those of ``topics`` (recorded ones) that no publisher is matched to yet: until a publisher has matched
+        the recorder's subscription (DDS endpoint discovery, after the node names are known), its messages are
+        not recorded."""
+        subs = {t: s for t, s in zip(self.topics, self._subs)}
+        return [t for t in topics if t not in subs or subs[t].get_publisher_count() == 0]
+
     def close(self) -> None:
         """Stop recording and finish the bag."""
         for sub in self._subs:
@@ -60,6 +67,7 @@ def main(args: list[str] | None = None) -> int:
 
     import rclpy
     from rcl_interfaces.msg import ParameterDescriptor
+    from rclpy.clock import Clock, ClockType
     from rclpy.executors import ExternalShutdownException
 
     rclpy.init(args=args)
@@ -69,12 +77,25 @@ def main(args: list[str] | None = None) -> int:
         description="'mcap' or 'sqlite3'")).value
     topics = [t for t in node.declare_parameter('topics', [''], ParameterDescriptor(
         description='topics to record (empty: all of the project topics)')).value if t]
+    wait_for = [t.lstrip('/') for t in node.declare_parameter('wait_for_publishers', [''], ParameterDescriptor(
+        description='recorded topics whose publishers must be matched before ready_file is written')).value if t]
+    ready_file = node.declare_parameter('ready_file', '', ParameterDescriptor(
+        description='file written once every wait_for_publishers topic has a matched publisher (empty: none)')).value
     if not bag:
         node.get_logger().error('parameter "bag" is empty')
         rclpy.try_shutdown()
         return 2
     selected = {t: ALL_TOPICS[t] for t in topics} if topics else None
     recorder = BagRecorder(node, Path(bag), selected, storage=storage)
+    if ready_file:
+        # A steady-clock timer: before the simulator runs there is no /clock, and a sim-time timer never fires.
+        def check_ready() -> None:
+            missing = recorder.unmatched(wait_for)
+            if not missing:
+                ready_timer.cancel()
+                Path(ready_file).write_text('ready\n')
+                node.get_logger().info(f'recording; publishers matched on {wait_for}')
+        ready_timer = node.create_timer(0.05, check_ready, clock=Clock(clock_type=ClockType.STEADY_TIME))
     signal.signal(signal.SIGTERM, lambda *_: rclpy.try_shutdown())
     try:
         rclpy.spin(node)
