@@ -17,6 +17,8 @@ from launch_ros.substitutions import FindPackageShare
 
 ONBOARD_NODES = ('estimator_node', 'feature_node', 'detector_node', 'gripper_node')
 DETECTION_CHAIN = ('estimator_node', 'feature_node', 'detector_node')
+# sim_node holds sim time until the onboard nodes subscribe (bringup.SENSOR_SUBSCRIBERS).
+SIM_WAITS_FOR = ('imu/data_raw', 'mocap/pose', 'motor_commands', 'setpoint')
 
 
 def generate_launch_description() -> LaunchDescription:
@@ -32,7 +34,8 @@ def generate_launch_description() -> LaunchDescription:
     sysid = Node(package='hdi_detector', executable='sysid_node', name='sysid_node', output='screen',
                  parameters=[params, {'use_sim_time': use_sim_time}], condition=IfCondition(LaunchConfiguration('sysid')))
     sim = Node(package='hdi_detector', executable='sim_node', name='sim_node', output='screen',
-               parameters=[params, {'platform': platform, 'scenario': LaunchConfiguration('scenario')}],
+               parameters=[params, {'platform': platform, 'scenario': LaunchConfiguration('scenario'),
+                                    'wait_for_subscribers': list(SIM_WAITS_FOR)}],
                condition=IfCondition(LaunchConfiguration('sim')))
     return LaunchDescription([
         DeclareLaunchArgument('platform', default_value='qdrone', description='config/<platform>.yaml'),

@@ -54,6 +54,8 @@ def test_installed_layout(colcon_install: Path):
     share = colcon_install / 'hdi_detector' / 'share'
     assert (share / 'ament_index' / 'resource_index' / 'packages' / 'hdi_detector').exists()
     assert (share / 'hdi_detector' / 'package.xml').exists()
+    assert (share / 'hdi_detector' / 'launch' / 'hdi_bringup.launch.py').exists()   # what `ros2 launch` finds
+    assert (share / 'hdi_detector' / 'config' / 'qdrone.yaml').exists()
     assert (colcon_install / 'hdi_detector_msgs' / 'share' / 'hdi_detector_msgs' / 'msg' / 'Detection.msg').exists()
 
 
