@@ -28,7 +28,6 @@ import rclpy  # noqa: E402
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType,  # noqa: E402
                                 SetParametersResult)
 from rclpy.exceptions import InvalidParameterValueException  # noqa: E402
-from rclpy.executors import ExternalShutdownException  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.qos import qos_profile_sensor_data  # noqa: E402
 
@@ -36,6 +35,7 @@ from hdi_detector.detection.streaming import (DetectorConfigError, StreamingDete
                                               default_confirmation_steps)
 from hdi_detector.learning.artifact import ArtifactError, load_artifact  # noqa: E402
 from hdi_detector.nodes.sensor_loop import declare_io_loop, drain, spin_node  # noqa: E402
+from hdi_detector.nodes.node_main import run_node  # noqa: E402
 from hdi_detector_msgs.msg import Detection, Features  # noqa: E402
 
 NODE_NAME = 'detector_node'
@@ -160,25 +160,10 @@ class DetectorNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Run the node; exit status 1 on a missing/corrupt artifact, 2 on a feature stream that does not fit."""
-    rclpy.init(args=args)
-    node: DetectorNode | None = None
-    try:
-        try:
-            node = DetectorNode()
-        except (ArtifactError, DetectorConfigError, InvalidParameterValueException, ValueError) as exc:
-            rclpy.logging.get_logger(NODE_NAME).fatal(f'cannot start: {exc}')
-            return EXIT_BAD_ARTIFACT
-        spin_node(node)
-    except StreamMismatchError as exc:
-        rclpy.logging.get_logger(NODE_NAME).fatal(f'refusing to run: {exc}')
-        return EXIT_STREAM_MISMATCH
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(NODE_NAME, DetectorNode, args=args, spin=spin_node,
+                    start_errors=(ArtifactError, DetectorConfigError, InvalidParameterValueException, ValueError),
+                    start_exit=EXIT_BAD_ARTIFACT,
+                    run_errors={StreamMismatchError: (EXIT_STREAM_MISMATCH, 'refusing to run')})
 
 
 if __name__ == '__main__':

@@ -31,11 +31,11 @@ from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType,
                                 SetParametersResult)
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, qos_profile_sensor_data
 from sensor_msgs.msg import Imu
 
+from hdi_detector.nodes.node_main import run_node
 from hdi_detector.estimation import Estimator, EstimatorParams
 from hdi_detector.estimation.decimation import StateDecimator
 from hdi_detector.nodes.sensor_loop import declare_io_loop, spin_node, take
@@ -298,29 +298,19 @@ class EstimatorNode(Node):
         return self._estimator
 
 
-def main(args: list[str] | None = None) -> None:
-    """Run the node until Ctrl-C."""
-    rclpy.init(args=args if args is not None else sys.argv)
-    node = None
-    try:
-        node = EstimatorNode()
-        # rclpy's experimental EventsExecutor (Jazzy) was tried and rejected: it delivered nothing to this node and
-        # ignored SIGINT.
-        spin_node(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, ParameterException) as exc:  # a parameter out of its range or inconsistent: say which
-        print(f'estimator_node: bad parameters: {exc}', file=sys.stderr)
-        rclpy.try_shutdown()
-        sys.exit(2)
-    finally:
-        if node is not None:
-            est = node.estimator
-            node.get_logger().info(f'IMU samples in {node.imu_samples_in}, mocap fixes in {node.mocap_fixes_in}; '
-                                   f'rejections: {est.rejections}; events: {est.events}')
-            node.destroy_node()
-        rclpy.try_shutdown()
+def main(args: list[str] | None = None) -> int:
+    """Run the node until Ctrl-C; exit status 2 on bad parameters (out of range or inconsistent)."""
+    def summary(node: EstimatorNode) -> str:
+        est = node.estimator
+        return (f'IMU samples in {node.imu_samples_in}, mocap fixes in {node.mocap_fixes_in}; '
+                f'rejections: {est.rejections}; events: {est.events}')
+
+    # rclpy's experimental EventsExecutor (Jazzy) was tried and rejected: it delivered nothing to this node and
+    # ignored SIGINT.
+    return run_node('estimator_node', EstimatorNode, args=args, spin=spin_node,
+                    start_errors=(ValueError, ParameterException), start_exit=2, start_what='bad parameters',
+                    summary=summary)
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(main())

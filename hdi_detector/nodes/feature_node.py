@@ -32,10 +32,10 @@ import rclpy
 from geometry_msgs.msg import PoseStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType, SetParametersResult
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
+from hdi_detector.nodes.node_main import run_node
 from hdi_detector.features.definitions import FEATURE_SETS
 from hdi_detector.features.extractor import FeatureExtractor, FeatureStep
 from hdi_detector.features.state_pairing import StatePairer
@@ -198,26 +198,12 @@ class FeatureNode(Node):
                                   f'unpaired state halves dropped: {self._pairer.dropped}')
 
 
-def main(args: list[str] | None = None) -> None:
-    """Run the node until Ctrl-C."""
-    rclpy.init(args=args if args is not None else sys.argv)
-    node = None
-    try:
-        node = FeatureNode()
-        spin_node(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception as exc:  # a bad artifact / parameter: say so plainly, exit non-zero
-        print(f'feature_node: {exc}', file=sys.stderr)
-        rclpy.try_shutdown()
-        sys.exit(1)
-    finally:
-        if node is not None:
-            node.get_logger().info(f'published {node.published} feature steps; '
-                                   f'rejections: {dict(node.extractor.rejections)}')
-            node.destroy_node()
-        rclpy.try_shutdown()
+def main(args: list[str] | None = None) -> int:
+    """Run the node until Ctrl-C; exit status 1 on a bad artifact or parameter."""
+    return run_node('feature_node', FeatureNode, args=args, spin=spin_node, start_errors=Exception,
+                    summary=lambda node: (f'published {node.published} feature steps; '
+                                          f'rejections: {dict(node.extractor.rejections)}'))
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(main())

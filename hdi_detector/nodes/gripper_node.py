@@ -30,12 +30,12 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
+from hdi_detector.nodes.node_main import run_node
 from hdi_detector.gripper.backend import GripperBackend, GripperStatus, NullGripper
 from hdi_detector.gripper.handover import Actions, DetectionInput, HandoverParams, HandoverState, HandoverStateMachine
 from hdi_detector.gripper.servo_worker import ServoWorker
@@ -294,28 +294,17 @@ class GripperNode(Node):
         super().destroy_node()
 
 
-def main(args: list[str] | None = None) -> None:
-    """Run the node until Ctrl-C."""
-    rclpy.init(args=args if args is not None else sys.argv)
-    node = None
-    try:
-        node = GripperNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as exc:  # a bad parameter (backend name, positions, ranges): say which, exit non-zero
-        print(f'gripper_node: bad parameters: {exc}', file=sys.stderr)
-        rclpy.try_shutdown()
-        sys.exit(2)
-    finally:
-        if node is not None:
-            sm = node.state_machine
-            lat = ', '.join(f'{1e3 * x:.0f}' for x in sm.release_latencies_s)
-            node.get_logger().info(f'{sm.state.label}; releases {sm.release_count} (pull -> open read back [ms]: '
-                                   f'{lat or "-"}); refusals {dict(sm.refusals)}')
-            node.destroy_node()
-        rclpy.try_shutdown()
+def main(args: list[str] | None = None) -> int:
+    """Run the node until Ctrl-C; exit status 2 on bad parameters (backend name, positions, ranges)."""
+    def summary(node: GripperNode) -> str:
+        sm = node.state_machine
+        lat = ', '.join(f'{1e3 * x:.0f}' for x in sm.release_latencies_s)
+        return (f'{sm.state.label}; releases {sm.release_count} (pull -> open read back [ms]: {lat or "-"}); '
+                f'refusals {dict(sm.refusals)}')
+
+    return run_node('gripper_node', GripperNode, args=args, start_errors=ValueError, start_exit=2,
+                    start_what='bad parameters', summary=summary)
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(main())

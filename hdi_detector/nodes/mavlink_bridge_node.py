@@ -27,13 +27,13 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.time import Time
 from sensor_msgs.msg import Imu
 
+from hdi_detector.nodes.node_main import run_node
 from hdi_detector.mavlink.bridge import (AttitudeSample, BridgeConfig, ImuSample, LinkEvent, LinkState, MavlinkBridge,
                                          MotorSample, PoseSample, SetpointSample)
 from hdi_detector.mavlink.cdr_patch import IMU_FIELDS, MOTOR_FIELDS, POSE_FIELDS, StampedCdrTemplate
@@ -351,28 +351,12 @@ class MavlinkBridgeNode(Node):
         super().destroy_node()
 
 
-def main(args: list[str] | None = None) -> None:
-    """Run the node until Ctrl-C."""
-    rclpy.init(args=args if args is not None else sys.argv)
-    node = None
-    code = 0
-    try:
-        node = MavlinkBridgeNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, ParameterException) as exc:  # a bad parameter (out of range, connection, motor_map)
-        print(f'mavlink_bridge_node: invalid configuration: {exc}', file=sys.stderr)
-        code = 2
-    finally:
-        if node is not None:
-            # A plain logger: after Ctrl-C the context is gone and the node's rosout publisher with it.
-            rclpy.logging.get_logger('mavlink_bridge').info(f'counters: {dict(node.bridge.counters)}')
-            node.destroy_node()
-        rclpy.try_shutdown()
-    if code:
-        sys.exit(code)
+def main(args: list[str] | None = None) -> int:
+    """Run the node until Ctrl-C; exit status 2 on an invalid configuration (range, connection, motor_map)."""
+    return run_node('mavlink_bridge_node', MavlinkBridgeNode, args=args,
+                    start_errors=(ValueError, ParameterException), start_exit=2, start_what='invalid configuration',
+                    summary=lambda node: f'counters: {dict(node.bridge.counters)}')
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(main())

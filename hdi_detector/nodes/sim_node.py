@@ -45,7 +45,6 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -53,6 +52,7 @@ from sensor_msgs.msg import Imu
 from std_msgs.msg import Bool
 
 from hdi_detector.interactions import Interaction
+from hdi_detector.nodes.node_main import run_node
 from hdi_detector.sim.config import ConfigError
 from hdi_detector.sim.scenario import load_scenario
 from hdi_detector.sim.simulator import Simulator
@@ -443,22 +443,7 @@ class SimNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Run the node; exit status 1 on a bad scenario or platform."""
-    rclpy.init(args=args)
-    node: SimNode | None = None
-    try:
-        try:
-            node = SimNode()
-        except (ConfigError, ValueError) as exc:
-            rclpy.logging.get_logger(NODE_NAME).fatal(f'cannot start: {exc}')
-            return EXIT_BAD_CONFIG
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException, SystemExit):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(NODE_NAME, SimNode, args=args, start_errors=(ConfigError, ValueError), start_exit=EXIT_BAD_CONFIG)
 
 
 if __name__ == '__main__':

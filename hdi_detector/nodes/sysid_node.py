@@ -36,6 +36,8 @@ the identification itself runs in a worker thread so that no callback blocks.
 """
 from __future__ import annotations
 
+import sys
+
 import math
 import os
 import threading
@@ -46,15 +48,16 @@ os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 
 import numpy as np  # noqa: E402
 import rclpy  # noqa: E402
+from rclpy.exceptions import ParameterException  # noqa: E402
 from geometry_msgs.msg import PoseStamped  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
 from rcl_interfaces.msg import FloatingPointRange, Parameter, ParameterDescriptor, ParameterType, ParameterValue  # noqa: E402
 from rcl_interfaces.srv import SetParameters  # noqa: E402
-from rclpy.executors import ExternalShutdownException  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
+from hdi_detector.nodes.node_main import run_node  # noqa: E402
 from hdi_detector.sysid.hover_level import HoverMotorLevel  # noqa: E402
 from hdi_detector.sysid.identify import IdentificationResult  # noqa: E402
 from hdi_detector.sysid.mrft import MrftConfig  # noqa: E402
@@ -442,22 +445,11 @@ def start_action(replies: list) -> Any:
     return start_identification
 
 
-def main(args: list[str] | None = None) -> None:
-    """Entry point: rclpy.init -> spin -> try_shutdown."""
-    from hdi_detector.ros_env import enforce_loopback
-    enforce_loopback()
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = SysidNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+def main(args: list[str] | None = None) -> int:
+    """Run the node until Ctrl-C; exit status 2 on bad parameters."""
+    return run_node('sysid_node', SysidNode, args=args, start_errors=(ValueError, ParameterException),
+                    start_exit=2, start_what='bad parameters')
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(main())
