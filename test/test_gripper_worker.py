@@ -134,3 +134,52 @@ def test_a_backend_exception_is_a_fault_not_a_dead_thread():
     assert Exploding.calls >= 3, 'the worker kept retrying the connection'
     assert 'internal error IndexError' in seen[0].fault and not seen[0].connected
     assert worker.internal_errors >= 3
+
+
+def test_a_status_handler_that_raises_is_counted_and_printed(capfd):
+    calls = []
+
+    def on_status(s):
+        calls.append(s)
+        if len(calls) == 1:
+            raise AttributeError('no _worker yet')
+
+    worker = ServoWorker(NullGripper(), on_status, poll_period_s=0.01).start()
+    deadline = time.monotonic() + 10.0
+    while len(calls) < 3 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    worker.stop()
+    assert len(calls) >= 3, 'the thread kept reporting after the handler failed'
+    assert worker.consumer_errors == 1 and 'no _worker yet' in worker.last_consumer_error
+    assert 'status handler failed' in capfd.readouterr().err
+
+
+def test_gripper_node_first_read_back_before_start_returns(rclpy_context, monkeypatch):
+    """The I/O thread's first read-back (connected) may arrive before ServoWorker.start() returns; the close it
+    commands must still reach the servo (it was lost, and the gripper faulted 3 s later, on a loaded machine)."""
+    from rclpy.parameter import Parameter
+
+    from hdi_detector.gripper.handover import HandoverState
+    from hdi_detector.nodes.gripper_node import GripperNode
+
+    real_start = ServoWorker.start
+
+    def start_and_wait_for_the_first_status(self):
+        real_start(self)
+        deadline = time.monotonic() + 5.0
+        while self.last.fault == 'not connected' and time.monotonic() < deadline:
+            time.sleep(0.001)   # the worst scheduling: the caller resumes only after the thread has reported
+        time.sleep(0.05)
+        return self
+
+    monkeypatch.setattr(ServoWorker, 'start', start_and_wait_for_the_first_status)
+    node = GripperNode(context=rclpy_context, parameter_overrides=[Parameter('backend', value='none')])
+    try:
+        deadline = time.monotonic() + 5.0
+        while node.state_machine.state != HandoverState.CARRYING and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert node.state_machine.state == HandoverState.CARRYING, node.state_machine.last_event
+        assert node._worker.consumer_errors == 0
+    finally:
+        node._worker.stop()
+        node.destroy_node()

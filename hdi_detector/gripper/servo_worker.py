@@ -9,8 +9,10 @@ such transactions in a row become a fault, so one scheduling hiccup of a loaded 
 """
 from __future__ import annotations
 
+import sys
 import threading
 import time
+import traceback
 from collections import deque
 from collections.abc import Callable
 
@@ -38,6 +40,8 @@ class ServoWorker:
         self.connected = False
         self.last: GripperStatus = GripperStatus(connected=False, fault='not connected')
         self.command_sent_mono: dict[ServoCommand, float] = {}  # when each command's write returned
+        self.consumer_errors = 0          # on_status calls that raised (printed to stderr, thread kept alive)
+        self.last_consumer_error = ''
 
     def start(self) -> 'ServoWorker':
         """Start the thread (it connects first)."""
@@ -70,7 +74,11 @@ class ServoWorker:
         try:
             self.on_status(status)
         except Exception:  # noqa: BLE001 (a consumer bug must not kill the I/O thread)
-            pass
+            # Counted and printed, never silent: a status the handler dropped may have carried a command.
+            self.consumer_errors += 1
+            self.last_consumer_error = traceback.format_exc(limit=4)
+            print(f'gripper I/O thread: status handler failed ({self.consumer_errors} so far):\n'
+                  f'{self.last_consumer_error}', file=sys.stderr, flush=True)
 
     def _call(self, method, what: str) -> GripperStatus:
         """A backend call that cannot kill the I/O thread: an unexpected error is a fault, never a release."""

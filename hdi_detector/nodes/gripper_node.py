@@ -135,10 +135,14 @@ class GripperNode(Node):
         self.create_timer(1.0, self._publish_diagnostics)
         self._publish_hold(False)
 
+        # Assigned before the thread starts: its first read-back (connected) can arrive before start() returns,
+        # and the close it commands goes through self._worker (seen on a loaded machine: the close was lost, and
+        # the gripper faulted 3 s later without ever closing).
         self._worker = ServoWorker(self._make_backend(v), self._on_status,
                                    poll_period_s=1.0 / float(v['poll_rate_hz']),
                                    reconnect_period_s=float(v['reconnect_period_s']),
-                                   max_comm_failures=int(v['max_comm_failures'])).start()
+                                   max_comm_failures=int(v['max_comm_failures']))
+        self._worker.start()
         self.get_logger().info(f'gripper backend {self._backend_name}'
                                + (f' on {v["port"]} (ID {v["servo_id"]}, {v["baud"]} bps)'
                                   if self._backend_name == 'dynamixel' else '')
@@ -256,6 +260,7 @@ class GripperNode(Node):
                       'release_count': sm.release_count, 'refused_count': sm.refused_count,
                       'last_event': sm.last_event, 'hold_active': sm.hold_active,
                       'comm_failures_in_a_row': self._worker.comm_failures,
+                      'status_handler_errors': self._worker.consumer_errors,
                       'release_latencies_ms': ' '.join(f'{1e3 * x:.0f}' for x in sm.release_latencies_s[-10:])}
             values.update({f'refused.{k}': n for k, n in sorted(sm.refusals.items())})
             counters = getattr(self._worker.backend, 'counters', {})
