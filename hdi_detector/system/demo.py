@@ -34,6 +34,7 @@ STARTUP_NODES = ('estimator_node', 'feature_node', 'detector_node', 'gripper_nod
 # Recorded outputs of the onboard nodes, which exist before the simulator starts (the recorder must have matched
 # them by then): feature_node, detector_node, gripper_node; and of the optional nodes.
 ONBOARD_OUTPUTS = ('features', 'detection', 'gripper/state')
+SIM_SERVO_COMM_FAILURES = 10   # gripper_node's max_comm_failures in simulated flights (its default, for real hardware: 3)
 EXTRA_OUTPUTS = {'sysid_node': ('control/override', 'sysid/result')}
 
 
@@ -59,6 +60,11 @@ def run_flight(out_dir: Path, platform: str, scenario: str, real_time_factor: fl
     overrides = dict(overrides or {})
     servo_link = out_dir / 'ax12'
     overrides.setdefault('gripper_node', {}).setdefault('port', str(servo_link))
+    # The simulated AX-12A is a Python process sharing the CPU with the whole graph: when the flight starts on a
+    # loaded 2-core machine it has gone unanswered for 0.3 s (9 rx timeouts in a row), which the gripper, as it
+    # must with real hardware, latches as FAULT (no release, no handover). A real servo answers in microseconds;
+    # here the link may stay silent up to SIM_SERVO_COMM_FAILURES transactions (about 1 s) before FAULT.
+    overrides['gripper_node'].setdefault('max_comm_failures', SIM_SERVO_COMM_FAILURES)
     group = ProcessGroup(out_dir / 'logs', domain_id)
     bag_path = out_dir / 'flight_bag'
     summary: dict = {'scenario': scenario, 'platform': platform, 'bag': str(bag_path), 'logs': str(out_dir / 'logs')}
