@@ -310,6 +310,8 @@ class SimNode(Node):
             self.get_logger().info(f'subscribers matched after {waited_s:.2f} s: starting sim time')
         self._wait_for = {}
         self._t0_wall = now
+        # The real-time factor statistics start with sim time, not with the wait.
+        self._stats_wall, self._stats_cpu, self._stats_sim = now, time.process_time(), self.sim.t_s
         return False
 
     def _tick(self) -> None:
