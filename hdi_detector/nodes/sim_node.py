@@ -176,7 +176,7 @@ class SimNode(Node):
         self._t0_wall = time.monotonic()
         self._wait_started = self._t0_wall
         self._matched_at: float | None = None
-        self._unmatched()   # refuses unknown topic names at start-up
+        self._wait_pubs = self._wait_publishers()   # refuses unknown topic names at start-up
         self._k0 = 0
         self._stats_wall = self._t0_wall
         self._stats_cpu = time.process_time()
@@ -280,13 +280,18 @@ class SimNode(Node):
             counts[topic.strip('/')] = int(n) if sep else 1
         return counts
 
-    def _unmatched(self) -> list[str]:
+    def _wait_publishers(self) -> dict[str, Any]:
+        """The publishers of wait_for_subscribers; ValueError on a topic the simulator does not publish."""
         pubs = {'imu/data_raw': self._pub_imu, 'mocap/pose': self._pub_mocap, 'motor_commands': self._pub_motors,
                 'setpoint': self._pub_setpoint, 'ground_truth/odom': self._pub_odom,
                 'ground_truth/interaction': self._pub_label, 'clock': self._pub_clock}
         unknown = [t for t in self._wait_for if t not in pubs]
         if unknown:
             raise ValueError(f'wait_for_subscribers names topics the simulator does not publish: {unknown}')
+        return {t: pubs[t] for t in self._wait_for}
+
+    def _unmatched(self) -> list[str]:
+        pubs = self._wait_pubs
         return [f'{t} ({pubs[t].get_subscription_count()}/{n})' for t, n in self._wait_for.items()
                 if pubs[t].get_subscription_count() < n]
 

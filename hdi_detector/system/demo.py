@@ -24,13 +24,12 @@ from rosgraph_msgs.msg import Clock
 
 from hdi_detector.bag_io import read_bag
 from hdi_detector.ros_env import enforce_loopback
-from hdi_detector.system.bringup import SENSOR_SUBSCRIBERS, onboard_specs, sim_specs
+from hdi_detector.system.bringup import ONBOARD_NODES, SENSOR_SUBSCRIBERS, onboard_specs, sim_specs
 from hdi_detector.system.processes import NodeSpec, ProcessGroup, wait_for
 from hdi_detector.system.topics import FLIGHT_RECORD_TOPICS
 from hdi_detector.system.timeline import build_timeline, format_timeline, handover_verdict, plot_flight
 
 DEFAULT_SCENARIO = 'demo_handover'
-STARTUP_NODES = ('estimator_node', 'feature_node', 'detector_node', 'gripper_node')
 # Recorded outputs of the onboard nodes, which exist before the simulator starts (the recorder must have matched
 # them by then): feature_node, detector_node, gripper_node; and of the optional nodes.
 ONBOARD_OUTPUTS = ('features', 'detection', 'gripper/state')
@@ -89,8 +88,8 @@ def run_flight(out_dir: Path, platform: str, scenario: str, real_time_factor: fl
         group.start(servo)
         if not wait_for(servo_link.exists, 15.0):
             raise RuntimeError(f'simulated AX-12A did not come up: {group.log_text("ax12_sim")[-2000:]}')
-        wanted = STARTUP_NODES + extra_nodes + ('recorder',)
-        for spec in onboard_specs(platform, use_sim_time=True, overrides=overrides, nodes=STARTUP_NODES + extra_nodes):
+        wanted = ONBOARD_NODES + extra_nodes + ('recorder',)
+        for spec in onboard_specs(platform, use_sim_time=True, overrides=overrides, nodes=ONBOARD_NODES + extra_nodes):
             group.start(spec)
         # The sim is the clock: start it only when the onboard nodes are up and discovered.
         deadline = time.monotonic() + 60

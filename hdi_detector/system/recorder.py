@@ -28,13 +28,13 @@ class BagRecorder:
         self.writer = BagWriter(path, storage=storage)
         self.writer.open()
         self.counts = {t: 0 for t in self.topics}
-        self._subs = []
+        self._subs: dict[str, object] = {}
         for topic, msgtype in self.topics.items():
             self.writer.add_topic('/' + topic, msgtype)
             # Deep queues: a recorder descheduled for a moment must not lose the 1 kHz streams.
             qos = SENSOR_RECORD_QOS if topic in BEST_EFFORT_TOPICS else QoSProfile(depth=1000)
-            self._subs.append(node.create_subscription(
-                message_class(msgtype), topic, self._callback(topic, msgtype), qos, raw=True))
+            self._subs[topic] = node.create_subscription(
+                message_class(msgtype), topic, self._callback(topic, msgtype), qos, raw=True)
 
     def _callback(self, topic: str, msgtype: str):
         def write(data: bytes) -> None:
@@ -46,12 +46,11 @@ class BagRecorder:
         """Those of ``topics`` (recorded ones) that no publisher is matched to yet: until a publisher has matched
         the recorder's subscription (DDS endpoint discovery, after the node names are known), its messages are
         not recorded."""
-        subs = {t: s for t, s in zip(self.topics, self._subs)}
-        return [t for t in topics if t not in subs or subs[t].get_publisher_count() == 0]
+        return [t for t in topics if t not in self._subs or self._subs[t].get_publisher_count() == 0]
 
     def close(self) -> None:
         """Stop recording and finish the bag."""
-        for sub in self._subs:
+        for sub in self._subs.values():
             self.node.destroy_subscription(sub)
         self._subs.clear()
         self.writer.close()
