@@ -19,8 +19,8 @@ _HALF, _ONE, _ZERO = np.float32(0.5), np.float32(1.0), np.float32(0.0)
 """float32 constants: a Python float operand costs numpy ~2 us per call to convert; the result is the same."""
 
 
-def _sigmoid(z: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-    """0.5 * (1 + tanh(0.5 z)) (no overflow warning for large |z|), in place into ``out`` when given."""
+def _sigmoid(z: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """0.5 * (1 + tanh(0.5 z)) (no overflow warning for large |z|), into ``out``."""
     out = np.multiply(z, _HALF, out=out)
     np.tanh(out, out=out)
     out += _ONE

@@ -20,7 +20,7 @@ from hdi_detector.learning.dataset import FeatureTable
 from hdi_detector.learning.evaluation import FlightEval, choose_confirmation, evaluate_flight, pooled
 from hdi_detector.learning.search import SearchSpace, best_config, run_search
 from hdi_detector.learning.sources import split_tail
-from hdi_detector.learning.train import (TrainConfig, TrainResult, calibrate_prior, fit, fit_ensemble,
+from hdi_detector.learning.train import (TrainConfig, TrainResult, calibrate_prior, fit_ensemble,
                                         refit as refit_result, shift_prior)
 
 
@@ -60,8 +60,7 @@ def fit_and_confirm(cfg: TrainConfig, train: Sequence[FeatureTable], val: Sequen
     """Train one network (or an ensemble of ``members`` seeds), optionally calibrate its class prior
     (``calibrate_prior``), and choose its confirmation n, all on the validation flights; with
     ``refit_on``, the returned model is then retrained on those flights (the chosen prior shift kept)."""
-    res = fit_ensemble(cfg, train, val, class_names=class_names, members=members) if members > 1 \
-        else fit(cfg, train, val, class_names=class_names)
+    res = fit_ensemble(cfg, train, val, class_names=class_names, members=members)  # members=1: fit's result
     if calibrate:
         res = calibrate_prior(res, val)
     n = choose_n(res, val, latency_budget_s)

@@ -101,9 +101,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 DEFAULTS = {'feature_sets': ','.join(PAPER_SETS), 'layers': ','.join(map(str, LAYERS)),
             'units': ','.join(map(str, UNITS)), 'optimizers': ','.join(OPTIMIZERS), 'lr': '3e-4,3e-3',
-            'objective': 'accuracy', 'ensemble': 1, 'refit': False, 'calibrate': False, 'noise_std': 0.0, 'scale_jitter': 0.0,
-            'time_warp': 0.0, 'ignore_onset_s': 0.0, 'ignore_offset_s': 0.0, 'weight_decay': 0.0, 'dropout': 0.0,
-            'max_gap_s': 0.0, 'warmup_s': 0.3}
+            'ensemble': 1, 'refit': False, 'calibrate': False,
+            # the training options' defaults are TrainConfig's own, not a second copy of them
+            **{k: getattr(TrainConfig, k) for k in ('objective', 'noise_std', 'scale_jitter', 'time_warp',
+                                                    'ignore_onset_s', 'ignore_offset_s', 'weight_decay', 'dropout',
+                                                    'max_gap_s', 'warmup_s')}}
 RECIPES: dict[str, dict] = {
     # Chosen by leave-one-flight-out on the five real QDrone twist flights with every choice made inside
     # the folds (see README, "Real QDrone flights"); the first value of each list is the network trained

@@ -57,6 +57,7 @@ from rclpy.node import Node  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
+from hdi_detector.bag_io import ros_time  # noqa: E402
 from hdi_detector.nodes.node_main import run_node  # noqa: E402
 from hdi_detector.sysid.hover_level import HoverMotorLevel  # noqa: E402
 from hdi_detector.sysid.identify import IdentificationResult  # noqa: E402
@@ -331,8 +332,7 @@ class SysidNode(Node):
         if stamp_s is None:
             m.header.stamp = self.get_clock().now().to_msg()
         else:   # the stamp of the measurement the relay acted on (the vehicle can measure the loop delay)
-            ns = int(round(stamp_s * 1e9))
-            m.header.stamp.sec, m.header.stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+            m.header.stamp.sec, m.header.stamp.nanosec = ros_time(stamp_s)
         m.channel = ControllerOverride.CHANNEL_Z
         m.active = bool(active)
         m.command = float(command)
