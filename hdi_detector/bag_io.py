@@ -249,11 +249,10 @@ def read_bag(path: str | os.PathLike, topics: Iterable[str] | None = None,
             with Reader(path) as reader:
                 conns = _connections_for(reader, topics, path, optional_topics)
                 raw = _entries(conns)
-                if info is not None or not _read_mcap_fast(reader, raw):
-                    for conn, t_ns, data in reader.messages(connections=conns):
-                        entry = raw[conn.topic]
-                        entry['recv'].append(t_ns)
-                        entry['raw'].append(bytes(data))
+                for conn, t_ns, data in reader.messages(connections=conns):
+                    entry = raw[conn.topic]
+                    entry['recv'].append(t_ns)
+                    entry['raw'].append(bytes(data))
         result: dict[str, TopicArrays] = {}
         for topic, entry in raw.items():
             # The MCAP file's own schema gives the layout; building the full typestore costs ~0.3 s per process.
@@ -361,11 +360,9 @@ def _entries(conns) -> dict[str, dict[str, Any]]:
     return {c.topic: {'msgtype': c.msgtype, 'recv': [], 'raw': [], 'rows': None} for c in conns}
 
 
-def _read_mcap_fast(reader: Reader | _McapInfo, raw: dict[str, dict[str, Any]]) -> bool:
-    """Fill ``raw`` with :mod:`hdi_detector.mcap_fast` when the bag is MCAP; False to use rosbags instead."""
-    info = reader if isinstance(reader, _McapInfo) else _mcap_info(Path(reader.path))
-    if info is None:
-        return False
+def _read_mcap_fast(info: _McapInfo, raw: dict[str, dict[str, Any]]) -> bool:
+    """Fill ``raw`` from the MCAP bag ``info`` describes with :mod:`hdi_detector.mcap_fast`; False to use
+    rosbags instead (a file it cannot read, or counts that disagree with the metadata)."""
     files = info.files
     per_file: dict[str, list[TopicMessages]] = {topic: [] for topic in raw}
     try:
@@ -375,7 +372,7 @@ def _read_mcap_fast(reader: Reader | _McapInfo, raw: dict[str, dict[str, Any]]) 
                     per_file[topic].append(msgs)
     except McapFormatError:
         return False  # rosbags reads it (or names what is wrong with it)
-    counts = {c.topic: c.msgcount for c in reader.connections}
+    counts = {c.topic: c.msgcount for c in info.connections}
     for topic, parts in per_file.items():
         if sum(map(len, parts)) != counts.get(topic, sum(map(len, parts))):
             return False  # the summary disagrees: let rosbags decide

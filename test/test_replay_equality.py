@@ -165,11 +165,9 @@ def test_update_imu_floats_is_update_imu():
 
 
 def _records(data: bytes):
-    pos = len(mcap_fast.MAGIC)
-    while pos < len(data) - len(mcap_fast.MAGIC):
-        op, length = struct.unpack_from('<BQ', data, pos)
-        yield op, pos, pos + 9 + length
-        pos += 9 + length
+    """(opcode, record start, record end) of each top-level record, by the reader's own walker."""
+    for op, body, end in mcap_fast._iter_records(data, len(mcap_fast.MAGIC), len(data) - len(mcap_fast.MAGIC)):
+        yield op, body - 9, end
 
 
 def test_mcap_reader_without_or_with_a_wrong_message_index_walks_the_chunk(tmp_path):

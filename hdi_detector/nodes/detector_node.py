@@ -24,7 +24,6 @@ from typing import Any
 # estimator's and feature node's cores. Must be set before numpy loads its BLAS.
 os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 
-import rclpy  # noqa: E402
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType,  # noqa: E402
                                 SetParametersResult)
 from rclpy.exceptions import InvalidParameterValueException  # noqa: E402

@@ -44,41 +44,35 @@ class ReplayResult:
 def replay_bag(path: Path, artifact, confirmation_steps: int, max_gap_s: float = 0.1,
                normalisation_g: float = 1.0, tolerance_s: float = 0.5) -> ReplayResult:
     """Run one bag through estimator, features and the streaming detector; evaluate it."""
-    from hdi_detector.pipeline import cyclic_gc_paused
-    with cyclic_gc_paused():  # no full collection over the heap (torch's) in the middle of a bag
-        return _replay_bag(path, artifact, confirmation_steps, max_gap_s, normalisation_g, tolerance_s)
-
-
-def _replay_bag(path: Path, artifact, confirmation_steps: int, max_gap_s: float, normalisation_g: float,
-                tolerance_s: float) -> ReplayResult:
     from hdi_detector.detection import StreamingDetector
     from hdi_detector.learning.dataset import class_index
     from hdi_detector.learning.evaluation import FlightEval, to_interaction
     from hdi_detector.learning.metrics import event_metrics
     from hdi_detector.learning.train import accuracies
-    from hdi_detector.pipeline import features_from_bag
+    from hdi_detector.pipeline import cyclic_gc_paused, features_from_bag
 
-    c0, t0 = time.process_time(), time.perf_counter()
-    table = features_from_bag(path, artifact.feature_set, artifact.feature_rate_hz, normalisation_g)
-    t1 = time.perf_counter()
-    detector = StreamingDetector(artifact, confirmation_steps, max_gap_s)
-    names = tuple(artifact.feature_names)  # the detector compares names as a tuple on every step
-    values = table.select(names)
-    results = [detector.step(t, names, v) for t, v in zip(table.t_s, values)]
-    t2 = time.perf_counter()
-    cn = tuple(artifact.class_names)
-    n_cls = len(cn)
-    probs = np.stack([r.probabilities if r is not None else np.full(n_cls, np.nan) for r in results]) \
-        if results else np.zeros((0, n_cls))
-    none_idx = cn.index('none')
-    pred_idx = np.where(np.isnan(probs).any(axis=1), none_idx, np.nan_to_num(probs).argmax(axis=1)) \
-        if len(probs) else np.zeros(0, dtype=np.int64)
-    true_idx = class_index(table.labels, cn)
-    acc, bacc = accuracies(true_idx, pred_idx, n_cls)
-    true, pred = to_interaction(true_idx, cn), to_interaction(pred_idx, cn)
-    ev = event_metrics(table.t_s, true, pred, confirmation_steps, cn, artifact.feature_rate_hz, tolerance_s)
-    evaluation = FlightEval(table, cn, probs, true, pred, acc, bacc, ev)
-    return ReplayResult(evaluation, table.duration_s, t1 - t0, t2 - t1, results, time.process_time() - c0)
+    with cyclic_gc_paused():  # no full collection over the heap (torch's) in the middle of a bag
+        c0, t0 = time.process_time(), time.perf_counter()
+        table = features_from_bag(path, artifact.feature_set, artifact.feature_rate_hz, normalisation_g)
+        t1 = time.perf_counter()
+        detector = StreamingDetector(artifact, confirmation_steps, max_gap_s)
+        names = tuple(artifact.feature_names)  # the detector compares names as a tuple on every step
+        values = table.select(names)
+        results = [detector.step(t, names, v) for t, v in zip(table.t_s, values)]
+        t2 = time.perf_counter()
+        cn = tuple(artifact.class_names)
+        n_cls = len(cn)
+        probs = np.stack([r.probabilities if r is not None else np.full(n_cls, np.nan) for r in results]) \
+            if results else np.zeros((0, n_cls))
+        none_idx = cn.index('none')
+        pred_idx = np.where(np.isnan(probs).any(axis=1), none_idx, np.nan_to_num(probs).argmax(axis=1)) \
+            if len(probs) else np.zeros(0, dtype=np.int64)
+        true_idx = class_index(table.labels, cn)
+        acc, bacc = accuracies(true_idx, pred_idx, n_cls)
+        true, pred = to_interaction(true_idx, cn), to_interaction(pred_idx, cn)
+        ev = event_metrics(table.t_s, true, pred, confirmation_steps, cn, artifact.feature_rate_hz, tolerance_s)
+        evaluation = FlightEval(table, cn, probs, true, pred, acc, bacc, ev)
+        return ReplayResult(evaluation, table.duration_s, t1 - t0, t2 - t1, results, time.process_time() - c0)
 
 
 def _replay_worker(job: tuple) -> ReplayResult:
