@@ -225,15 +225,12 @@ class SimNode(Node):
         sim = self.sim
         if sim.setpoint_out is not None:
             self._vrelay_sp_z = sim.setpoint_out[3]
-        samples = sim.mocap_out if self._vrelay_sp_z is not None else ()
-        for sample in samples or (None,):
-            out = self._vrelay.step(sim.t_s, None if sample is None else self._vrelay_sp_z - sample[3])
-            if out.ended:
-                self._end_vehicle_relay(out.reason)
-                return
-            if out.command is not None:
-                sim.set_override(ControllerOverride.CHANNEL_Z, True, out.command)
-                self._publish_applied(ControllerOverride.CHANNEL_Z, True, out.command, ControllerOverride.MODE_MRFT)
+        reason = self._vrelay.step_on_sim(sim, self._vrelay_sp_z, self._on_relay_command)
+        if reason is not None:
+            self._end_vehicle_relay(reason)
+
+    def _on_relay_command(self, command: float) -> None:
+        self._publish_applied(ControllerOverride.CHANNEL_Z, True, command, ControllerOverride.MODE_MRFT)
 
     def _end_vehicle_relay(self, reason: str) -> None:
         self._vrelay.request(self.sim.t_s, False)

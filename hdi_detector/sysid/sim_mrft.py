@@ -74,13 +74,9 @@ def run_session_on_sim(platform: str, first: MrftConfig, second: MrftConfig | No
                 vehicle.request(sim.t_s, out.active, session.current_config if out.active else None, max_error_m)
                 if not out.active:
                     sim.set_override(CHANNEL_Z, False)
-        if vehicle.running:   # the vehicle: its relay on the sample that arrived
-            for sample in sim.mocap_out or (None,):
-                step = vehicle.step(sim.t_s, None if sample is None else altitude_m - sample[3])
-                if step.ended:
-                    sim.set_override(CHANNEL_Z, False)
-                    session.applied(sim.t_s, False, 0.0, math.nan)
-                elif step.command is not None:
-                    sim.set_override(CHANNEL_Z, True, step.command)
-                    session.applied(sim.t_s, True, step.command, vehicle.config.beta)
+        if vehicle.running:   # the vehicle: its relay on the samples that arrived
+            if vehicle.step_on_sim(sim, altitude_m,
+                                   lambda u: session.applied(sim.t_s, True, u, vehicle.config.beta)) is not None:
+                sim.set_override(CHANNEL_Z, False)
+                session.applied(sim.t_s, False, 0.0, math.nan)
     return session.records()

@@ -15,8 +15,10 @@ or the reason the relay ended: request timed out, error beyond ``max_error``).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
+from hdi_detector.sim.simulator import CHANNEL_Z
 from hdi_detector.sysid.mrft import MrftConfig, MrftRelay
 
 DEFAULT_REQUEST_TIMEOUT_S = 1.0
@@ -77,6 +79,21 @@ class VehicleRelay:
         self._last_command = None
         self.runs_started += 1
         return 'started'
+
+    def step_on_sim(self, sim, setpoint_z_m: float | None, on_command: Callable[[float], None]) -> str | None:
+        """After one physics step of ``sim`` (hdi_detector.sim.Simulator): step the relay on each mocap sample
+        that arrived (its z error against ``setpoint_z_m``; none while the setpoint is unknown), put each new
+        command on the simulator's z channel and report it with ``on_command(command)``. Returns the reason
+        when the relay ended (None otherwise); the caller hands the channel back."""
+        samples = sim.mocap_out if setpoint_z_m is not None else ()
+        for sample in samples or (None,):
+            out = self.step(sim.t_s, None if sample is None else setpoint_z_m - sample[3])
+            if out.ended:
+                return out.reason
+            if out.command is not None:
+                sim.set_override(CHANNEL_Z, True, out.command)
+                on_command(out.command)
+        return None
 
     def step(self, now_s: float, error: float | None) -> RelayStep:
         """Advance to ``now_s`` with the error of a measurement that arrived now (None: none arrived)."""
