@@ -45,6 +45,13 @@ class FeatureTable:
     def __len__(self) -> int:
         return len(self.t_s)
 
+    def rows(self, sl: slice, tag: str, info: dict | None = None) -> 'FeatureTable':
+        """The rows ``sl`` of this flight as a table of their own, its source tagged ``<source>[<tag>]``
+        (``info``: a copy of this table's unless given)."""
+        return FeatureTable(t_s=self.t_s[sl], names=self.names, values=self.values[sl], labels=self.labels[sl],
+                            class_names=self.class_names, source=f'{self.source}[{tag}]',
+                            info=dict(self.info) if info is None else info)
+
     def select(self, names: Sequence[str]) -> np.ndarray:
         """Values of the named features (T, len(names)); DatasetError naming what is missing."""
         missing = [n for n in names if n not in self.names]
@@ -284,6 +291,4 @@ def split_at_gaps(table: FeatureTable, max_gap_s: float) -> list[FeatureTable]:
     if len(starts) <= 1:
         return [table]
     ends = np.r_[starts[1:], len(table)]
-    return [FeatureTable(t_s=table.t_s[a:b], names=table.names, values=table.values[a:b], labels=table.labels[a:b],
-                         class_names=table.class_names, source=f'{table.source}[seg{k}]', info=dict(table.info))
-            for k, (a, b) in enumerate(zip(starts, ends))]
+    return [table.rows(slice(a, b), f'seg{k}') for k, (a, b) in enumerate(zip(starts, ends))]

@@ -42,10 +42,8 @@ def window_tables(tables: Sequence[FeatureTable], window_s: float, rate_hz: floa
     out = []
     for t in at_rate(tables, rate_hz):
         for k in range(len(t) // steps):
-            sl = slice(k * steps, (k + 1) * steps)
-            out.append(FeatureTable(t_s=t.t_s[sl], names=t.names, values=t.values[sl], labels=t.labels[sl],
-                                    class_names=t.class_names, source=f'{t.source}[w{k}]',
-                                    info={**t.info, 'resampled_hz': float(rate_hz)}))
+            out.append(t.rows(slice(k * steps, (k + 1) * steps), f'w{k}',
+                              info={**t.info, 'resampled_hz': float(rate_hz)}))
     return out
 
 
@@ -99,6 +97,6 @@ def run_paper_protocol(tables: Sequence[FeatureTable], config: TrainConfig, clas
     cfg = dataclasses.replace(config, window_s=window_s, stride_s=window_s, warmup_s=0.0, mirror=False)
     res = fit_ensemble(cfg, train, val, class_names=class_names, members=members)
     acc, bacc, conf = evaluate_windows(res, test)
-    cn = tuple(class_names)
-    true = np.concatenate([class_index(w.labels, cn) for w in test])
-    return PaperResult(acc, bacc, conf, (len(train), len(val), len(test)), float(np.mean(true != 0)), res)
+    # Rows of the confusion are the true classes, 'none' first: the test steps labelled otherwise, counted once.
+    twist_share = float((conf.sum() - conf[0].sum()) / conf.sum())
+    return PaperResult(acc, bacc, conf, (len(train), len(val), len(test)), twist_share, res)

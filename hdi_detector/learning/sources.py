@@ -68,7 +68,4 @@ def split_flights(tables: Sequence[FeatureTable], fractions: Sequence[float],
 def split_tail(table: FeatureTable, fraction: float) -> tuple[FeatureTable, FeatureTable]:
     """(head, tail) of one flight in time; the tail holds ``fraction`` of the rows (inner validation)."""
     k = int(round(len(table) * (1.0 - fraction)))
-    def part(sl: slice, tag: str) -> FeatureTable:
-        return FeatureTable(t_s=table.t_s[sl], names=table.names, values=table.values[sl], labels=table.labels[sl],
-                            class_names=table.class_names, source=f'{table.source}[{tag}]', info=dict(table.info))
-    return part(slice(0, k), 'head'), part(slice(k, None), 'tail')
+    return table.rows(slice(0, k), 'head'), table.rows(slice(k, None), 'tail')
