@@ -84,7 +84,6 @@ def test_servo_port_disappears_is_a_fault_and_never_releases(tmp_path):
     assert [c for t, c in tl.confirmed if c == Interaction.PULL and t > 8.5], summary['timeline']
 
 
-@pytest.mark.xfail(strict=False, reason="after the merge of issues 17 and 20 the restarted detector's first detection comes at 2.13 s, not 2.01 s: open, see the issue 17 note")
 def test_detector_restart_mid_flight_recovers(tmp_path):
     def stop_detector(group, node):
         return group.stop('detector_node')

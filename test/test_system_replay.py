@@ -34,7 +34,6 @@ def test_replay_eval_refuses_what_is_not_a_bag(tmp_path, capsys):
     assert find_bags([str(BAGS)])  # the shipped sample bags are found recursively
 
 
-@pytest.mark.xfail(strict=False, reason='lock-step bag_player times out on the regenerated sample bags after the merge (mocap/setpoint batch at 0 s not consumed): open, see the issue 17 note')
 @pytest.mark.slow
 def test_live_detections_equal_offline_on_the_same_bag(tmp_path, rclpy_context):
     """The bag played lock-step into the live estimator, feature and detector nodes (each batch consumed before

@@ -20,6 +20,8 @@ features) as a batch, then /clock, and steps on only when :class:`Barrier` says 
   case: a stream that publishes nothing asks nothing;
 * after a participant joined or left, every link among the participants and sim_node is matched on both sides
   (:meth:`Barrier.link_blockers`), so a restarted node gets the first step after it joined, not a later one;
+  its /clock subscription counts as such a link (a node that has not heard /clock yet would judge the step's
+  stamps against time 0 and refuse them as from the future);
 * sim_node has received every message the participants say they published to it (gripper/state,
   control/hold_position: the count of messages the participant published, against the DDS sequence number of the
   newest one received, so messages sent before sim_node matched ask nothing; a topic is waited for from its first
@@ -41,6 +43,7 @@ from typing import Any
 ACK_TOPIC = '/lockstep/ack'
 RESUME_TOPIC = '/lockstep/resume'
 PAUSED_TOPIC = '/lockstep/paused'   # sim_node: the instant it holds at, once the step before it is consumed
+CLOCK_TOPIC = '/clock'
 PARAM = 'lockstep'
 REANNOUNCE_S = 1.0
 # Not data-flow links of the lock-step: infrastructure topics every node has.
@@ -326,6 +329,10 @@ class Participant:
         """The current report."""
         inputs = self._inputs()
         matched = {t: sub.get_publisher_count() for t, sub in inputs}
+        # The node clock is a link too: a (re)started node whose /clock is not matched yet judges the first
+        # steps against time 0 and refuses them as future-stamped.
+        matched.update((sub.topic_name, sub.get_publisher_count()) for sub in self.node.subscriptions
+                       if sub.topic_name == CLOCK_TOPIC)
         reaches = {pub.topic_name: pub.get_subscription_count() for pub in self.node.publishers
                    if pub.topic_name not in _IGNORED_TOPICS}
         with _LOCK:
@@ -388,7 +395,7 @@ def own_endpoints(node: Any) -> dict[str, tuple[int, int]]:
     or -1, publishers its subscription hears or -1)."""
     own: dict[str, tuple[int, int]] = {}
     for pub in node.publishers:
-        if pub.topic_name not in _IGNORED_TOPICS:
+        if pub.topic_name not in _IGNORED_TOPICS or pub.topic_name == CLOCK_TOPIC:
             own[pub.topic_name] = (pub.get_subscription_count(), -1)
     for sub in node.subscriptions:
         if sub.topic_name not in _IGNORED_TOPICS:
