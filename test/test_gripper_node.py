@@ -291,7 +291,6 @@ while rclpy.ok():
 """
 
 
-@pytest.mark.xfail(strict=False, reason="after the forged servo write the gripper's graph still lists the outsider and refuses the pull as untrusted, not as a fault (safe, but not the refusal asserted): open, see the issue 20 note")
 def test_forged_inputs_never_release(peer, python_exe, ros_env, tmp_path):
     """Issue 20's release-path attacks against the running node (real DDS, the simulated AX-12A on a pty):
     a future-stamped hovering odom while moving, another process publishing confirmed pulls (with the right

@@ -19,7 +19,8 @@ import time
 from pathlib import Path
 
 from hdi_detector import cli
-from hdi_detector.system.processes import NodeSpec, ProcessGroup, wait_for
+from hdi_detector.ros_env import DISCOVERY_RANGES
+from hdi_detector.system.processes import NodeSpec, ProcessGroup, qualified_namespace, qualified_node_name, wait_for
 
 ONBOARD_NODES = ('estimator_node', 'feature_node', 'detector_node', 'gripper_node')
 DETECTION_CHAIN = ('estimator_node', 'feature_node', 'detector_node')
@@ -64,18 +65,32 @@ def fifo_prefix(priority: int) -> list[str]:
     return ['chrt', '-f', str(priority)]
 
 
+def namespaced_links(namespace: str) -> dict[str, dict[str, object]]:
+    """The parameters that name another node by its fully qualified name, for a graph in ``namespace``: the
+    gripper trusts only its own chain's detector and estimator, sysid_node sets G on its own feature node."""
+    if not namespace.strip('/'):
+        return {}
+    fq = lambda node: qualified_node_name(namespace, node)  # noqa: E731 - a one-line alias, read as a table
+    return {'gripper_node': {'detector_node': fq('detector_node'), 'estimator_node': fq('estimator_node')},
+            'sysid_node': {'feature_node': fq('feature_node'), 'vehicle_node': fq('sim_node')}}
+
+
 def onboard_specs(platform: str, use_sim_time: bool, overrides: dict[str, dict[str, object]] | None = None,
-                  nodes: tuple[str, ...] = ONBOARD_NODES, fifo_priority: int = 0) -> list[NodeSpec]:
+                  nodes: tuple[str, ...] = ONBOARD_NODES, fifo_priority: int = 0, namespace: str = '',
+                  log_level: str = '') -> list[NodeSpec]:
     """NodeSpecs of the onboard nodes with the platform's parameter file and per-node overrides;
-    ``fifo_priority`` > 0 runs the detection chain under SCHED_FIFO (see ``fifo_prefix``)."""
+    ``fifo_priority`` > 0 runs the detection chain under SCHED_FIFO (see ``fifo_prefix``); ``namespace`` puts
+    the graph under a ROS namespace (the nodes' links to each other follow it); ``log_level`` is every node's."""
     params_file = platform_params_file(platform)
     overrides = overrides or {}
+    links = namespaced_links(namespace)
     prefix = fifo_prefix(fifo_priority)
     specs = []
     for name in nodes:
-        params = {'use_sim_time': use_sim_time, **overrides.get(name, {})}
+        params = {'use_sim_time': use_sim_time, **links.get(name, {}), **overrides.get(name, {})}
         specs.append(NodeSpec(name=name, executable=name, params=params, params_files=[params_file],
-                              prefix=prefix if name in DETECTION_CHAIN else []))
+                              prefix=prefix if name in DETECTION_CHAIN else [], namespace=namespace,
+                              log_level=log_level))
     return specs
 
 
@@ -114,7 +129,25 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--fifo-priority', type=int, default=0,
                         help='> 0: run estimator, feature and detector nodes under SCHED_FIFO at this priority '
                              '(chrt -f; root or an rtprio limit): a bounded latency tail on a busy computer')
+    parser.add_argument('--with-bridge', action='store_true',
+                        help="also start mavlink_bridge_node (its connection from the platform's parameter file, "
+                             'default udpin:127.0.0.1:14540)')
+    parser.add_argument('--discovery-range', choices=DISCOVERY_RANGES, default='LOCALHOST',
+                        help='ROS_AUTOMATIC_DISCOVERY_RANGE of every node (default %(default)s: nothing leaves this '
+                             'computer; SUBNET lets a ground station see the topics, and publish to them: '
+                             'doc/security.md)')
+    parser.add_argument('--namespace', default='', help="ROS namespace of every node (default: none), e.g. uav1")
+    parser.add_argument('--log-level', default='', choices=('', 'debug', 'info', 'warn', 'error', 'fatal'),
+                        help="every node's log level (default: rcl's, info)")
+    parser.add_argument('--respawn', action='store_true',
+                        help='restart a node that exits (at most 5 times each, 1 s apart) instead of stopping the '
+                             'bring-up (a respawned gripper_node starts as at power-up: it closes on the payload; it never opens '
+                             'by itself)')
     return parser
+
+
+RESPAWN_MAX = 5
+RESPAWN_DELAY_S = 1.0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -124,27 +157,40 @@ def main(argv: list[str] | None = None) -> int:
     try:
         fifo_prefix(args.fifo_priority)
         platform_params_file(args.platform)
+        qualified_namespace(args.namespace)
         if args.sim:
             from hdi_detector.sim.scenario import load_scenario
             load_scenario(args.scenario)
     except (ValueError, FileNotFoundError) as exc:   # ConfigError is a ValueError
         return cli.report(parser.prog, exc)
-    nodes = ONBOARD_NODES + (('sysid_node',) if args.with_sysid else ())
+    nodes = ONBOARD_NODES + (('sysid_node',) if args.with_sysid else ()) + (
+        ('mavlink_bridge_node',) if args.with_bridge else ())
     servo_link = args.log_dir.resolve() / 'ax12'
     overrides = {'gripper_node': {'port': str(servo_link)}} if args.sim else {}
-    group = ProcessGroup(args.log_dir)
+    group = ProcessGroup(args.log_dir, discovery_range=args.discovery_range)
+    respawns: dict[str, int] = {}
     stop = {'flag': False}
     signal.signal(signal.SIGTERM, lambda *_: stop.update(flag=True))
     try:
         specs = (sim_specs(args.platform, args.scenario, args.real_time_factor, servo_link) if args.sim else [])
+        for spec in specs:
+            spec.namespace, spec.log_level = (args.namespace if spec.ros_args else ''), args.log_level
         for spec in specs + onboard_specs(args.platform, use_sim_time=args.sim, overrides=overrides, nodes=nodes,
-                                          fifo_priority=args.fifo_priority):
+                                          fifo_priority=args.fifo_priority, namespace=args.namespace,
+                                          log_level=args.log_level):
             group.start(spec)
             if spec.name == 'ax12_sim':
                 wait_for(servo_link.exists, 10.0)
         print(f'bringup: started {", ".join(group.procs)}; logs in {args.log_dir}', flush=True)
         while not stop['flag']:
             dead = group.dead()
+            if dead and args.respawn and all(respawns.get(n, 0) < RESPAWN_MAX for n in dead):
+                time.sleep(RESPAWN_DELAY_S)
+                for name in dead:
+                    respawns[name] = respawns.get(name, 0) + 1
+                    print(f'bringup: {name} exited; respawn {respawns[name]} of {RESPAWN_MAX}', file=sys.stderr)
+                    group.restart(name)
+                continue
             if dead:
                 print(f'bringup: stopped because a process exited: {dead}', file=sys.stderr)
                 return 1
@@ -152,6 +198,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         pass
     finally:
+        # A second Ctrl-C while the nodes stop must not leave them running behind a traceback: stop_all
+        # SIGKILLs what has not exited after its grace period anyway.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
         group.stop_all()
     return 0
 

@@ -13,7 +13,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from hdi_detector.ros_env import loopback_env
+from hdi_detector.ros_env import discovery_env
 
 
 def executable(name: str) -> str:
@@ -48,6 +48,23 @@ def _param_text(value: object) -> str:
     return str(value)
 
 
+def qualified_namespace(namespace: str) -> str:
+    """``namespace`` as an absolute ROS namespace ('uav1' -> '/uav1', '' -> '/'); ValueError when it is not a
+    valid one (letters, digits, '_' and '/', no '//', a token not starting with a digit)."""
+    ns = '/' + namespace.strip('/')
+    tokens = ns.strip('/').split('/') if ns != '/' else []
+    for token in tokens:
+        if not token or not (token[0].isalpha() or token[0] == '_') or not all(c.isalnum() or c == '_' for c in token):
+            raise ValueError(f'not a valid ROS namespace: {namespace!r}')
+    return ns
+
+
+def qualified_node_name(namespace: str, name: str) -> str:
+    """The fully qualified name of node ``name`` in ``namespace`` ('/uav1/detector_node', '/detector_node')."""
+    ns = qualified_namespace(namespace)
+    return f'{ns.rstrip("/")}/{name}'
+
+
 @dataclass
 class NodeSpec:
     """One process to start: an executable with ROS parameters (files first, then overrides)."""
@@ -60,12 +77,20 @@ class NodeSpec:
     ros_args: bool = True
     prefix: list[str] = field(default_factory=list)
     """Command prefix, as launch_ros Node's ``prefix`` (e.g. ``['chrt', '-f', '50']`` for SCHED_FIFO)."""
+    namespace: str = ''
+    """ROS namespace of the node ('' = the root), as launch_ros's PushRosNamespace."""
+    log_level: str = ''
+    """``--log-level`` of the node ('' = rcl's default, info)."""
 
     def argv(self) -> list[str]:
         """The command line."""
         argv = [*self.prefix, executable(self.executable), *self.extra_args]
         if self.ros_args:
             argv += ['--ros-args']
+            if self.namespace:
+                argv += ['-r', f'__ns:={qualified_namespace(self.namespace)}']
+            if self.log_level:
+                argv += ['--log-level', self.log_level]
             for f in self.params_files:
                 argv += ['--params-file', str(f)]
             for k, v in self.params.items():
@@ -76,10 +101,12 @@ class NodeSpec:
 class ProcessGroup:
     """A set of node processes; stopped together (SIGINT, then SIGKILL after a grace period)."""
 
-    def __init__(self, log_dir: Path, domain_id: int | None = None) -> None:
+    def __init__(self, log_dir: Path, domain_id: int | None = None, discovery_range: str = 'LOCALHOST') -> None:
+        """Processes log to ``log_dir``; ``discovery_range`` is every process's ROS_AUTOMATIC_DISCOVERY_RANGE
+        (LOCALHOST unless the user chose otherwise: the tests and the demo never do)."""
         self.log_dir = Path(log_dir)
         self.log_dir.mkdir(parents=True, exist_ok=True)
-        self.env = loopback_env(domain_id)
+        self.env = discovery_env(discovery_range, domain_id)
         self.procs: dict[str, subprocess.Popen] = {}
         self.specs: dict[str, NodeSpec] = {}
         self._logs: dict[str, object] = {}
