@@ -7,7 +7,8 @@ import pytest
 
 from hdi_detector.gripper import ax12_protocol as p
 from hdi_detector.gripper.ax12_sim import Ax12Model, Ax12PtyServer
-from hdi_detector.gripper.dynamixel_gripper import DynamixelConfig, DynamixelGripper
+from hdi_detector.gripper.config import DynamixelConfig
+from hdi_detector.gripper.dynamixel_gripper import DynamixelGripper
 
 CLOSED, OPEN = 420, 620
 

@@ -6,7 +6,8 @@ import time
 
 import pytest
 
-from hdi_detector.gripper.mavlink_gripper import MavlinkGripper, MavlinkGripperConfig
+from hdi_detector.gripper.config import MavlinkGripperConfig
+from hdi_detector.gripper.mavlink_gripper import MavlinkGripper
 from pymavlink import mavutil  # after mavlink_gripper chose MAVLink 2
 
 ML = mavutil.mavlink
@@ -131,3 +132,10 @@ def test_no_heartbeat_is_a_connect_fault_and_a_lost_link_a_poll_fault():
 def test_bad_connection_string_is_a_fault():
     status = MavlinkGripper(MavlinkGripperConfig(connection='/dev/hdi_no_such_tty,57600')).connect()
     assert not status.connected and 'cannot open MAVLink connection' in status.fault
+
+
+def test_config_source_component_is_pymavlinks_onboard_computer():
+    """gripper/config.py states MAV_COMP_ID_ONBOARD_COMPUTER without importing pymavlink: it must be the value."""
+    from hdi_detector.gripper.config import MAV_COMP_ID_ONBOARD_COMPUTER
+
+    assert MAV_COMP_ID_ONBOARD_COMPUTER == ML.MAV_COMP_ID_ONBOARD_COMPUTER == MavlinkGripperConfig().source_component

@@ -180,9 +180,9 @@ def test_implausible_values_are_rejected_not_passed_on() -> None:
 
 def test_default_bind_is_loopback() -> None:
     """The bridge listens on loopback unless told otherwise; 0.0.0.0 is recognised as every interface."""
-    from hdi_detector.nodes.mavlink_bridge_node import PARAMETERS
+    from hdi_detector.nodes.mavlink_bridge_node import MavlinkBridgeNodeParams
 
-    assert BridgeConfig().connection == PARAMETERS['connection'][0] == 'udpin:127.0.0.1:14540'
+    assert BridgeConfig().connection == MavlinkBridgeNodeParams().connection == 'udpin:127.0.0.1:14540'
     assert not parse_connection(BridgeConfig().connection).listens_on_every_interface
     assert parse_connection('udpin:0.0.0.0:14540').listens_on_every_interface
     assert parse_connection('tcpin:0.0.0.0:5760').listens_on_every_interface

@@ -32,6 +32,8 @@ from hdi_detector.features.definitions import (ALL_FEATURES, DERIVED_FEATURES, M
                                                MOTOR_CW_REL, PULL_ACCEL, YAW_ERROR, Z_ERROR, feature_names)
 from hdi_detector.features.trim import DerivedFeatures, TrimParams
 
+MAX_STATE_AGE_S = 0.05   # a step is skipped when the newest estimator state is older than this (feature_node's too)
+MAX_MOTOR_AGE_S = 0.1    # ... or the newest motor command
 DEFAULT_RATE_HZ = 100.0
 """Default feature rate. The force signatures last 0.3 to 1.6 s and the vehicle's closed loop responds
 with time constants of 0.02 to 0.3 s (Table 2), so 100 Hz resolves them with margin (10 ms steps, a
@@ -73,7 +75,8 @@ class FeatureExtractor:
     HISTORY = 256  # setpoint / motor samples kept for the "latest <= boundary" lookup
 
     def __init__(self, feature_set: str = 'six_ez', rate_hz: float = DEFAULT_RATE_HZ, normalisation_g: float = 1.0,
-                 max_state_age_s: float = 0.05, max_motor_age_s: float = 0.1, average_accel: bool = True,
+                 max_state_age_s: float = MAX_STATE_AGE_S, max_motor_age_s: float = MAX_MOTOR_AGE_S,
+                 average_accel: bool = True,
                  trim_params: TrimParams | None = None) -> None:
         if not (math.isfinite(rate_hz) and 0.0 < rate_hz <= 10000.0):
             raise ValueError(f'rate_hz must be in (0, 10000], got {rate_hz}')

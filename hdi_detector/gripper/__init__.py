@@ -11,10 +11,13 @@ __all__ = ['Actions', 'DetectionInput', 'GripperBackend', 'GripperStatus', 'Hand
 
 def __getattr__(name: str):
     """Lazy imports: the drivers pull in pyserial/dynamixel_sdk/pymavlink only when used."""
-    if name in ('DynamixelGripper', 'DynamixelConfig'):
+    if name in ('DynamixelConfig', 'MavlinkGripperConfig'):
+        from hdi_detector.gripper import config
+        return getattr(config, name)
+    if name == 'DynamixelGripper':
         from hdi_detector.gripper import dynamixel_gripper
         return getattr(dynamixel_gripper, name)
-    if name in ('MavlinkGripper', 'MavlinkGripperConfig'):
+    if name == 'MavlinkGripper':
         from hdi_detector.gripper import mavlink_gripper
         return getattr(mavlink_gripper, name)
     if name in ('Ax12PtyServer', 'Ax12Model'):

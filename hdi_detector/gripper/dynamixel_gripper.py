@@ -16,7 +16,7 @@ from __future__ import annotations
 import select
 import time
 from collections import Counter
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 
 import serial
@@ -24,6 +24,7 @@ from dynamixel_sdk import COMM_PORT_BUSY, COMM_SUCCESS, PacketHandler, PortHandl
 
 from hdi_detector.gripper import ax12_protocol as p
 from hdi_detector.gripper.backend import GripperStatus
+from hdi_detector.gripper.config import DynamixelConfig
 
 _COMM_NAMES = {0: 'success', -1000: 'port busy', -1001: 'tx failed', -1002: 'rx failed', -2000: 'tx error',
                -3000: 'rx waiting', -3001: 'rx timeout (no status packet)', -3002: 'rx corrupt (bad status packet)',
@@ -31,39 +32,6 @@ _COMM_NAMES = {0: 'success', -1000: 'port busy', -1001: 'tx failed', -1002: 'rx 
 # Block read of Torque Enable (24) .. Moving (46): one transaction per poll.
 _POLL_START = p.ADDR_TORQUE_ENABLE
 _POLL_LEN = p.ADDR_MOVING - p.ADDR_TORQUE_ENABLE + 1
-
-
-@dataclass(frozen=True)
-class DynamixelConfig:
-    """Driver parameters. Defaults follow the AX-12A factory settings (1 Mbps, ID 1)."""
-
-    port: str = '/dev/ttyUSB0'
-    baud: int = p.AX12A_DEFAULT_BAUD
-    servo_id: int = p.AX12A_DEFAULT_ID
-    open_position: int = 620      # AX-12A units 0..1023 (0.293 deg/unit)
-    closed_position: int = 420
-    position_tolerance: int = 15  # |present - open| <= this counts as open
-    moving_speed: int = 0         # 0 = the motor's maximum (no speed control), else x 0.111 rpm
-    torque_limit: int = 512       # 0..1023 of max torque: the grip's compliance
-    latency_timer_ms: float = 8.0  # status-packet wait = tx time + 2 x this + 2 ms
-    retries: int = 3
-    expected_model: int = p.AX12A_MODEL_NUMBER  # 0 accepts any model
-
-    def __post_init__(self) -> None:
-        for name in ('open_position', 'closed_position'):
-            if not 0 <= getattr(self, name) <= p.POSITION_MAX:
-                raise ValueError(f'{name} must be in 0..1023, got {getattr(self, name)}')
-        for name, hi in (('moving_speed', 1023), ('torque_limit', 1023), ('position_tolerance', 1023)):
-            if not 0 <= getattr(self, name) <= hi:
-                raise ValueError(f'{name} must be in 0..{hi}, got {getattr(self, name)}')
-        if abs(self.open_position - self.closed_position) <= 2 * self.position_tolerance:
-            raise ValueError('open_position and closed_position must differ by more than 2 x position_tolerance')
-        if not 0 <= self.servo_id <= 253:
-            raise ValueError(f'servo_id must be in 0..253, got {self.servo_id}')
-        if self.retries < 1 or self.latency_timer_ms <= 0:
-            raise ValueError('retries must be >= 1 and latency_timer_ms > 0')
-        if self.torque_limit == 0:
-            raise ValueError('torque_limit 0 leaves the gripper without torque')
 
 
 class _PortGone(Exception):

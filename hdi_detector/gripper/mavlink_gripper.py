@@ -12,40 +12,15 @@ from __future__ import annotations
 import os
 import time
 from collections import Counter
-from dataclasses import dataclass
 
 os.environ.setdefault('MAVLINK20', '1')  # COMMAND_ACK's extension fields; PX4 speaks MAVLink 2
 from pymavlink import mavutil  # noqa: E402 (after the protocol choice)
 
 from hdi_detector.gripper.backend import GripperStatus  # noqa: E402
+from hdi_detector.gripper.config import MavlinkGripperConfig  # noqa: E402
 
 _ML = mavutil.mavlink
 _RESULT_NAMES = {v: k for k, v in vars(_ML).items() if k.startswith('MAV_RESULT_') and isinstance(v, int)}
-
-
-@dataclass(frozen=True)
-class MavlinkGripperConfig:
-    """Connection and command parameters."""
-
-    connection: str = 'udpout:127.0.0.1:14555'
-    command: str = 'gripper'          # 'gripper' (MAV_CMD_DO_GRIPPER) or 'servo' (MAV_CMD_DO_SET_SERVO)
-    gripper_instance: int = 1         # DO_GRIPPER param1
-    servo_instance: int = 9           # DO_SET_SERVO param1 (output channel)
-    open_pwm_us: int = 1900
-    closed_pwm_us: int = 1100
-    target_system: int = 1            # 0: take the first heartbeat's system
-    target_component: int = 1
-    source_system: int = 1
-    source_component: int = _ML.MAV_COMP_ID_ONBOARD_COMPUTER
-    ack_timeout_s: float = 0.3
-    retries: int = 3
-    heartbeat_timeout_s: float = 3.0
-
-    def __post_init__(self) -> None:
-        if self.command not in ('gripper', 'servo'):
-            raise ValueError(f"command must be 'gripper' or 'servo', got {self.command!r}")
-        if self.ack_timeout_s <= 0 or self.retries < 1 or self.heartbeat_timeout_s <= 0:
-            raise ValueError('ack_timeout_s and heartbeat_timeout_s must be > 0, retries >= 1')
 
 
 class MavlinkGripper:

@@ -26,14 +26,14 @@ from __future__ import annotations
 
 import os
 import sys
+from dataclasses import dataclass
 from typing import Any
 
 # The per-step matrix-vector products are tiny: BLAS threads would only add wake-up latency and steal the
 # estimator's and feature node's cores. Must be set before numpy loads its BLAS.
 os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType,  # noqa: E402
-                                SetParametersResult)
+from rcl_interfaces.msg import SetParametersResult  # noqa: E402
 from rclpy.exceptions import InvalidParameterValueException  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.qos import qos_profile_sensor_data  # noqa: E402
@@ -41,13 +41,15 @@ from rclpy.qos import qos_profile_sensor_data  # noqa: E402
 from hdi_detector.detection.streaming import (DetectorConfigError, StreamingDetector,  # noqa: E402
                                               default_confirmation_steps)
 from hdi_detector.artifact import ArtifactError, load_numpy_artifact  # noqa: E402
-from hdi_detector.nodes.sensor_loop import declare_io_loop, drain, spin_node  # noqa: E402
+from hdi_detector.nodes.parameters import declare_parameters, param  # noqa: E402
+from hdi_detector.nodes.sensor_loop import IoLoopParams, check_io_loop, drain, spin_node  # noqa: E402
 from hdi_detector.health import RateCheck  # noqa: E402
 from hdi_detector.nodes.diagnostics import Diagnostics  # noqa: E402
 from hdi_detector.nodes.node_main import run_node  # noqa: E402
 from hdi_detector.nodes.qos import DETECTION_QOS  # noqa: E402
 from hdi_detector.input_checks import BACKWARDS, CheckedInput  # noqa: E402
-from hdi_detector.nodes.node_guard import NodeClock, declare_parameter_lock, declare_stamp_guard  # noqa: E402
+from hdi_detector.nodes.node_guard import (NodeClock, ParameterLockParams, StampGuardParams,  # noqa: E402
+                                           lock_parameters, stamp_guard)
 from hdi_detector_msgs.msg import Detection, Features  # noqa: E402
 
 NODE_NAME = 'detector_node'
@@ -60,58 +62,53 @@ class StreamMismatchError(RuntimeError):
     """The feature stream does not fit the model artifact; raised out of spin to stop the node."""
 
 
-def _descriptor(description: str, kind: int, read_only: bool = False, **ranges: Any) -> ParameterDescriptor:
-    return ParameterDescriptor(description=description, type=kind, read_only=read_only, **ranges)
+@dataclass(frozen=True)
+class DetectorNodeParams(IoLoopParams, StampGuardParams, ParameterLockParams):
+    """detector_node's parameters (confirmation_steps and max_gap_s are settable at run time)."""
+
+    model_path: str = param('', (
+        "Model artifact to load: .npz (numpy weights, no torch needed), or a .pt whose .npz beside it is read (with "
+        "backend 'torch': the .pt itself); '' = the model shipped in the package (hdi_detector/models/default.npz). "
+        'The feature set, feature rate and classes come from it.'), read_only=True)
+    confirmation_steps: int = param(0, (
+        "The paper's n: feature steps in a row a non-NONE class must be the most likely to be confirmed. 0 = the "
+        "artifact's recorded n, or 0.1 s of steps at its feature rate (25 at 250 Hz)."), (0, 100000))
+    max_gap_s: float = param(0.1, (
+        'A gap between feature steps longer than this [s] resets the LSTM state and the count (the model assumes '
+        'evenly spaced steps); must exceed one feature step.'), (0.0, 60.0))
+    backend: str = param('auto', (
+        "Inference of one step: 'numpy' (matrix-vector products, the fast path), 'torch' (the model's forward under "
+        "inference_mode; needs torch installed) or 'auto' (numpy when it reproduces the model exactly, which it does "
+        'for every artifact training writes).'), read_only=True)
+    release_rule: str = param('auto', (
+        "What a confirmation must also show (hdi_detector.detection.release_rule): 'auto' (pull_gate when the model "
+        "has the pull_accel_mps2 feature, else warmup), 'none' (the n-consecutive filter alone), 'warmup' (no "
+        "confirmation in the first 0.5 s after a start or reset), 'pull_gate' (+ a pull needs a sustained estimated "
+        "downward force), 'z_gate' (+ a pull needs a sustained height error)."), read_only=True)
 
 
 class DetectorNode(Node):
     """Thin wrapper around :class:`StreamingDetector` (all logic lives there)."""
 
+    parameter_types = (DetectorNodeParams,)
+
     def __init__(self, **kwargs: Any) -> None:
         """Load the artifact and build the detector; raises ArtifactError / DetectorConfigError."""
         super().__init__(NODE_NAME, **kwargs)
-        model_path = self.declare_parameter('model_path', '', _descriptor(
-            "Model artifact to load: .npz (numpy weights, no torch needed), or a .pt whose .npz beside it is "
-            "read (with backend 'torch': the .pt itself); '' = the model shipped in the package "
-            '(hdi_detector/models/default.npz). The feature set, feature rate and classes come from it.',
-            ParameterType.PARAMETER_STRING, read_only=True)).value
-        n_param = self.declare_parameter('confirmation_steps', 0, _descriptor(
-            "The paper's n: feature steps in a row a non-NONE class must be the most likely to be confirmed. "
-            "0 = the artifact's recorded n, or 0.1 s of steps at its feature rate (25 at 250 Hz).",
-            ParameterType.PARAMETER_INTEGER,
-            integer_range=[IntegerRange(from_value=0, to_value=100000, step=1)])).value
-        max_gap_s = self.declare_parameter('max_gap_s', 0.1, _descriptor(
-            'A gap between feature steps longer than this [s] resets the LSTM state and the count '
-            '(the model assumes evenly spaced steps); must exceed one feature step.',
-            ParameterType.PARAMETER_DOUBLE,
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=60.0, step=0.0)])).value
-
-        backend = self.declare_parameter('backend', 'auto', _descriptor(
-            "Inference of one step: 'numpy' (matrix-vector products, the fast path), 'torch' (the model's "
-            "forward under inference_mode; needs torch installed) or 'auto' (numpy when it reproduces the model "
-            'exactly, which it does for every artifact training writes).',
-            ParameterType.PARAMETER_STRING, read_only=True)).value
-
-        release_rule = self.declare_parameter('release_rule', 'auto', _descriptor(
-            "What a confirmation must also show (hdi_detector.detection.release_rule): 'auto' (pull_gate when the "
-            "model has the pull_accel_mps2 feature, else warmup), 'none' (the n-consecutive filter alone), "
-            "'warmup' (no confirmation in the first 0.5 s after a start or reset), 'pull_gate' (+ a pull needs a "
-            "sustained estimated downward force), 'z_gate' (+ a pull needs a sustained height error).",
-            ParameterType.PARAMETER_STRING, read_only=True)).value
-
+        p = declare_parameters(self, DetectorNodeParams)
+        model_path, backend = p.model_path, p.backend
         if backend == 'torch' and str(model_path).endswith('.pt'):
             from hdi_detector.learning.artifact import load_artifact  # torch, asked for by the parameter
             artifact = load_artifact(model_path)
         else:
             artifact = load_numpy_artifact(model_path)
-        n = int(n_param) or default_confirmation_steps(artifact)
-        self.detector = StreamingDetector(artifact, n, float(max_gap_s), backend=str(backend),
-                                          release_rule=str(release_rule))
+        n = p.confirmation_steps or default_confirmation_steps(artifact)
+        self.detector = StreamingDetector(artifact, n, p.max_gap_s, backend=backend, release_rule=p.release_rule)
         self.get_logger().info(
             f'model {artifact.model_id!r} from {artifact.path}: features {list(artifact.feature_names)} '
             f'(set {artifact.feature_set!r}) at {artifact.feature_rate_hz:g} Hz, classes '
             f'{list(artifact.class_names)}; confirmation n={n} '
-            f'({n / artifact.feature_rate_hz:.3f} s), max_gap_s={float(max_gap_s):g}, '
+            f'({n / artifact.feature_rate_hz:.3f} s), max_gap_s={p.max_gap_s:g}, '
             f'{self.detector.backend} step, release rule {self.detector.release_rule}')
 
         # One message reused for every step: the constant fields are set once.
@@ -125,7 +122,7 @@ class DetectorNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._pub = self.create_publisher(Detection, 'detection', DETECTION_QOS)
         self._sub = self.create_subscription(Features, 'features', self._on_features, qos_profile_sensor_data)
-        self.io_loop = declare_io_loop(self)
+        self.io_loop = check_io_loop(p)
         rate_hz = float(self.detector.artifact.feature_rate_hz)
         self.diagnostics = Diagnostics(self, hardware_id=self.detector.model_id)
         self.diagnostics.add_rates('detection chain', [
@@ -136,8 +133,8 @@ class DetectorNode(Node):
             | {f'rejected.{k}': v for k, v in self.detector.rejections.items()})
         # Stamps against this node's own clock, both ways (issue 20: one old-stamped message reset the LSTM).
         self._node_clock = NodeClock(self)
-        self._features_check = CheckedInput('features', declare_stamp_guard(self))
-        self.parameters_locked = declare_parameter_lock(self)
+        self._features_check = CheckedInput('features', stamp_guard(p))
+        self.parameters_locked = lock_parameters(self, p.parameters_locked)
 
     @property
     def input_rejections(self):

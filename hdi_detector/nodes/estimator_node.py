@@ -29,11 +29,11 @@ import math
 import sys
 import time
 from collections import Counter
+from dataclasses import dataclass
 
 from geometry_msgs.msg import PoseStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType,
-                                SetParametersResult)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, qos_profile_sensor_data
@@ -48,8 +48,9 @@ from hdi_detector.estimation import Estimator, EstimatorParams
 from hdi_detector.estimation.decimation import StateDecimator
 from hdi_detector.estimation.mounting import ImuMounting
 from hdi_detector.input_checks import CheckedInput, Limits, check_vector
-from hdi_detector.nodes.node_guard import NodeClock, declare_parameter_lock, declare_stamp_guard
-from hdi_detector.nodes.sensor_loop import declare_io_loop, spin_node, take
+from hdi_detector.nodes.node_guard import NodeClock, ParameterLockParams, StampGuardParams, lock_parameters, stamp_guard
+from hdi_detector.nodes.parameters import LogThrottleParams, declare_parameters, param, read_parameters
+from hdi_detector.nodes.sensor_loop import IoLoopParams, check_io_loop, spin_node, take
 
 
 SENSOR_QUEUE_DEPTH = 200
@@ -61,71 +62,58 @@ def _stamp_ns(msg) -> int:
     return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
-def _is_int(f: dataclasses.Field) -> bool:
-    return f.type in ('int', int)
+@dataclass(frozen=True)
+class EstimatorNodeParams(IoLoopParams, StampGuardParams, LogThrottleParams, ParameterLockParams):
+    """The node's own parameters (EstimatorParams, the estimator's tuning, are declared beside them)."""
 
-
-def _descriptor(f: dataclasses.Field) -> ParameterDescriptor:
-    """ROS parameter descriptor (type, description, range) from an EstimatorParams field's metadata."""
-    lo, hi = f.metadata['range']
-    if _is_int(f):
-        return ParameterDescriptor(type=ParameterType.PARAMETER_INTEGER, description=f.metadata['doc'],
-                                   integer_range=[IntegerRange(from_value=int(lo), to_value=int(hi), step=1)])
-    return ParameterDescriptor(type=ParameterType.PARAMETER_DOUBLE, description=f.metadata['doc'],
-                               floating_point_range=[FloatingPointRange(from_value=float(lo), to_value=float(hi))])
+    world_frame_id: str = param(ODOM_FRAME, 'frame_id of odom and state/accel_world (ENU; REP-105 odom, as '
+                                'robot_localization)', read_only=True)
+    mocap_frame_id: str = param(MAP_FRAME, 'frame_id mocap/pose is expected in (REP-105 map; taken as coinciding '
+                                'with world_frame_id: the mocap-fused estimate does not drift, so no map -> odom '
+                                'offset arises)', read_only=True)
+    base_frame_id: str = param('base_link', 'child_frame_id of odom (FLU body)', read_only=True)
+    # tf2_ros is not among the pip-installed ROS packages this project runs on, so the mounting is a parameter
+    # (the static transform base_link <- imu a URDF or static_transform_publisher would give).
+    imu_mounting_rpy_rad: tuple[float, ...] = param((0.0, 0.0, 0.0), (
+        'rotation base_link <- IMU frame as URDF origin rpy [rad] (roll, pitch, yaw about fixed X, Y, Z); raw '
+        'samples are rotated into base_link before estimation, and imu/data is then stamped base_frame_id'),
+        read_only=True)
+    state_rate_hz: float = param(0.0, (
+        'Publish odom and state/accel_world at this rate (the first sample at or after each k / rate grid point, '
+        'with the mean world acceleration since the last one), 0 = every IMU sample. Set it to the model\'s '
+        'feature rate: the features stay the same and the feature node reads 20x fewer messages.'),
+        (0.0, 1000.0), read_only=True)
+    output_reliability: str = param('reliable', "QoS reliability of imu/data, odom, state/accel_world: 'reliable' "
+                                    "(what RViz and robot_localization users expect) or 'best_effort'",
+                                    read_only=True)
 
 
 class EstimatorNode(Node):
     """IMU + mocap in, attitude / odometry / world acceleration out; every rejected sample counted and logged."""
 
+    parameter_types = (EstimatorNodeParams, EstimatorParams)
+
     def __init__(self, **kwargs) -> None:
         """Declare parameters, build the estimator, create the endpoints (extra kwargs go to rclpy Node)."""
         super().__init__('estimator_node', **kwargs)
-        self._fields = {f.name: f for f in dataclasses.fields(EstimatorParams)}
-        defaults = EstimatorParams()
-        for name, f in self._fields.items():
-            default = getattr(defaults, name)
-            self.declare_parameter(name, int(default) if _is_int(f) else float(default), _descriptor(f))
-        self.declare_parameter('world_frame_id', ODOM_FRAME, ParameterDescriptor(
-            description='frame_id of odom and state/accel_world (ENU; REP-105 odom, as robot_localization)',
-            read_only=True))
-        self.declare_parameter('mocap_frame_id', MAP_FRAME, ParameterDescriptor(
-            description='frame_id mocap/pose is expected in (REP-105 map; taken as coinciding with world_frame_id: '
-                        'the mocap-fused estimate does not drift, so no map -> odom offset arises)', read_only=True))
-        self.declare_parameter('base_frame_id', 'base_link', ParameterDescriptor(
-            description='child_frame_id of odom (FLU body)', read_only=True))
-        # tf2_ros is not among the pip-installed ROS packages this project runs on, so the mounting is a
-        # parameter (the static transform base_link <- imu a URDF or static_transform_publisher would give).
-        self._mount = ImuMounting(list(self.declare_parameter('imu_mounting_rpy_rad', [0.0, 0.0, 0.0],
-            ParameterDescriptor(description='rotation base_link <- IMU frame as URDF origin rpy [rad] (roll, pitch, '
-                                            'yaw about fixed X, Y, Z); raw samples are rotated into base_link '
-                                            'before estimation, and imu/data is then stamped base_frame_id',
-                                read_only=True)).value))
-        self.declare_parameter('log_throttle_s', 2.0, ParameterDescriptor(
-            description='Minimum interval between two rejection warnings [s] (wall time)',
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=3600.0)]))
-        self.io_loop = declare_io_loop(self)
+        self._fields = {f.name for f in dataclasses.fields(EstimatorParams)}
+        p = declare_parameters(self, EstimatorNodeParams)
+        self._estimator = Estimator(declare_parameters(self, EstimatorParams))   # ValueError: inconsistent
+        self._mount = ImuMounting(list(p.imu_mounting_rpy_rad))
+        self.io_loop = check_io_loop(p)
         # Stamps are judged against this node's own clock (sim time under use_sim_time), both ways.
-        guard = declare_stamp_guard(self)
+        guard = stamp_guard(p)
         self._node_clock = NodeClock(self)
         self._limits = Limits()
         self.input_rejections: Counter[str] = Counter()
         self._imu_check = CheckedInput('imu', guard, self.input_rejections)
         self._mocap_check = CheckedInput('mocap', guard, self.input_rejections)
-        state_rate_hz = float(self.declare_parameter('state_rate_hz', 0.0, ParameterDescriptor(
-            description=('Publish odom and state/accel_world at this rate (the first sample at or after each '
-                         'k / rate grid point, with the mean world acceleration since the last one), 0 = every IMU '
-                         'sample. Set it to the model\'s feature rate: the features stay the same and the feature '
-                         'node reads 20x fewer messages.'),
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1000.0)], read_only=True)).value)
+        state_rate_hz = p.state_rate_hz
         self._decimator = StateDecimator(state_rate_hz)
-        self._throttle_s = float(self.get_parameter('log_throttle_s').value)
-        self._estimator = Estimator(self._params_from({}))
+        self._throttle_s = p.log_throttle_s
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
-        world = str(self.get_parameter('world_frame_id').value)
-        base = str(self.get_parameter('base_frame_id').value)
-        self._mocap_frame = str(self.get_parameter('mocap_frame_id').value)
+        world, base, self._mocap_frame = p.world_frame_id, p.base_frame_id, p.mocap_frame_id
         # Reused output messages: publish() serialises at once, so filling them in place is safe and saves
         # constructing three messages per 1 kHz sample.
         self._odom = Odometry()
@@ -137,9 +125,7 @@ class EstimatorNode(Node):
         self._twist_cov = self._odom.twist.covariance
         self._gyro_var = -1.0
 
-        out_qos = estimate_qos(str(self.declare_parameter('output_reliability', 'reliable', ParameterDescriptor(
-            description="QoS reliability of imu/data, odom, state/accel_world: 'reliable' (what RViz and "
-                        "robot_localization users expect) or 'best_effort'", read_only=True)).value))
+        out_qos = estimate_qos(p.output_reliability)
         self._pub_imu = self.create_publisher(Imu, 'imu/data', out_qos)
         self._pub_odom = self.create_publisher(Odometry, 'odom', out_qos)
         self._pub_accel = self.create_publisher(Vector3Stamped, 'state/accel_world', out_qos)
@@ -162,13 +148,9 @@ class EstimatorNode(Node):
                                    extra=lambda: {f'rejected.{k}': v for k, v in self._estimator.rejections.items()})
         self.get_logger().info(f'estimating {world} -> {base} (beta {self._estimator.params.beta:g}, mocap timeout '
                                f'{self._estimator.params.mocap_timeout_s:g} s)')
-        self.parameters_locked = declare_parameter_lock(self)
+        self.parameters_locked = lock_parameters(self, p.parameters_locked)
 
     # ------------------------------------------------------------------ parameters
-    def _params_from(self, overrides: dict[str, object]) -> EstimatorParams:
-        values = {name: overrides.get(name, self.get_parameter(name).value) for name in self._fields}
-        return EstimatorParams(**values)
-
     def _on_set_parameters(self, params) -> SetParametersResult:
         overrides = {p.name: p.value for p in params if p.name in self._fields}
         for p in params:
@@ -177,7 +159,7 @@ class EstimatorNode(Node):
         if not overrides:
             return SetParametersResult(successful=True)
         try:
-            new = self._params_from(overrides)  # cross-field checks (e.g. accel thresholds ordering)
+            new = read_parameters(self, EstimatorParams, overrides)  # cross-field checks (accel thresholds ordering)
         except ValueError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         self._estimator.set_params(new)

@@ -37,10 +37,11 @@ import math
 import sys
 import time
 from collections import Counter
+from dataclasses import dataclass
 
 from geometry_msgs.msg import PoseStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
@@ -50,22 +51,18 @@ from hdi_detector.health import RateCheck
 from hdi_detector.nodes.diagnostics import Diagnostics
 from hdi_detector.nodes.node_main import run_node
 from hdi_detector.features.definitions import FEATURE_SETS
-from hdi_detector.features.extractor import FeatureExtractor, FeatureStep
+from hdi_detector.features.extractor import MAX_MOTOR_AGE_S, MAX_STATE_AGE_S, FeatureExtractor, FeatureStep
 from hdi_detector.features.state_pairing import StatePairer
 from hdi_detector.input_checks import CheckedInput, Limits, check_motors, check_quaternion, check_vector
-from hdi_detector.nodes.node_guard import NodeClock, declare_parameter_lock, declare_stamp_guard
-from hdi_detector.nodes.sensor_loop import declare_io_loop, drain, spin_node
+from hdi_detector.nodes.node_guard import NodeClock, ParameterLockParams, StampGuardParams, lock_parameters, stamp_guard
+from hdi_detector.nodes.parameters import LogThrottleParams, declare_parameters, param
+from hdi_detector.nodes.sensor_loop import IoLoopParams, check_io_loop, drain, spin_node
 from hdi_detector_msgs.msg import Features, MotorCommands
 
 INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200, reliability=ReliabilityPolicy.BEST_EFFORT,
                        durability=qos_profile_sensor_data.durability)
 OUTPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50, reliability=ReliabilityPolicy.RELIABLE)
 DRAIN_LIMIT = 200
-
-
-def _double(description: str, lo: float, hi: float) -> ParameterDescriptor:
-    return ParameterDescriptor(type=ParameterType.PARAMETER_DOUBLE, description=description,
-                               floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi)])
 
 
 def _stamp_s(header) -> float:
@@ -77,48 +74,51 @@ def _yaw_from_ros_q(q) -> float:
     return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
 
 
+@dataclass(frozen=True)
+class FeatureNodeParams(IoLoopParams, StampGuardParams, LogThrottleParams, ParameterLockParams):
+    """feature_node's parameters (normalisation_g, motor_scale and log_throttle_s are settable at run time)."""
+
+    model_path: str = param('', "model artifact (.npz, .json side-car, or a .pt with either beside it) giving "
+                            "feature_set and feature_rate_hz ('' = shipped default)", read_only=True)
+    feature_set: str = param('', f"feature set override ('' = the model's); one of {', '.join(FEATURE_SETS)}",
+                             read_only=True)
+    feature_rate_hz: float = param(0.0, 'feature rate override [Hz] (0.0 = the model\'s)', (0.0, 2000.0))
+    normalisation_g: float = param(1.0, 'normalising factor G (eq 23) applied to z_error_m; 1.0 on the platform '
+                                   'the model was trained on', (1e-3, 1e3))
+    motor_scale: float = param(1.0, 'factor on the motor commands (trained / flown hover command); 1.0 on the '
+                               'trained platform', (1e-3, 1e3))
+    max_state_age_s: float = param(MAX_STATE_AGE_S, 'a step is skipped (counted) when the newest estimator state '
+                                   'is older than this [s]', (1e-3, 10.0))
+    max_motor_age_s: float = param(MAX_MOTOR_AGE_S, 'a step is skipped (counted) when the newest motor command is '
+                                   'older than this [s]', (1e-3, 10.0))
+    frame_id: str = param(ODOM_FRAME, "frame_id of features (the world frame its quantities are in: "
+                          "estimator_node's world_frame_id)", read_only=True)
+
+
 class FeatureNode(Node):
     """Estimator state + setpoint + motor commands in, fixed-rate Features out."""
 
+    parameter_types = (FeatureNodeParams,)
+
     def __init__(self, **kwargs) -> None:
         super().__init__('feature_node', **kwargs)
-        model_path = str(self.declare_parameter('model_path', '', ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING, read_only=True,
-            description="model artifact (.npz, .json side-car, or a .pt with either beside it) giving feature_set "
-                        "and feature_rate_hz ('' = shipped default)")).value)
-        feature_set = str(self.declare_parameter('feature_set', '', ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING, read_only=True,
-            description=f"feature set override ('' = the model's); one of {', '.join(FEATURE_SETS)}")).value)
-        rate_hz = float(self.declare_parameter('feature_rate_hz', 0.0, _double(
-            'feature rate override [Hz] (0.0 = the model\'s)', 0.0, 2000.0)).value)
-        g = float(self.declare_parameter('normalisation_g', 1.0, _double(
-            'normalising factor G (eq 23) applied to z_error_m; 1.0 on the platform the model was trained on',
-            1e-3, 1e3)).value)
-        motor_scale = float(self.declare_parameter('motor_scale', 1.0, _double(
-            'factor on the motor commands (trained / flown hover command); 1.0 on the trained platform',
-            1e-3, 1e3)).value)
-        max_state_age_s = float(self.declare_parameter('max_state_age_s', 0.05, _double(
-            'a step is skipped (counted) when the newest estimator state is older than this [s]', 1e-3, 10.0)).value)
-        max_motor_age_s = float(self.declare_parameter('max_motor_age_s', 0.1, _double(
-            'a step is skipped (counted) when the newest motor command is older than this [s]', 1e-3, 10.0)).value)
-        self._throttle_s = float(self.declare_parameter('log_throttle_s', 2.0, _double(
-            'minimum interval between two rejection warnings [s] (wall time)', 0.0, 3600.0)).value)
+        p = declare_parameters(self, FeatureNodeParams)
+        feature_set, rate_hz, g = p.feature_set, p.feature_rate_hz, p.normalisation_g
+        self._throttle_s = p.log_throttle_s
         if not feature_set or rate_hz <= 0.0:
             # The metadata only (JSON side-car or the .npz's header), without torch; ArtifactError names the file.
-            header = read_header(model_path or None)
+            header = read_header(p.model_path or None)
             feature_set = feature_set or header.meta.feature_set
             rate_hz = rate_hz if rate_hz > 0.0 else header.meta.feature_rate_hz
             self.get_logger().info(f'model {header.meta.model_id} ({header.path}): feature set '
                                    f'{header.meta.feature_set}, {header.meta.feature_rate_hz:g} Hz')
-        self._extractor = FeatureExtractor(feature_set, rate_hz, g, max_state_age_s=max_state_age_s,
-                                           max_motor_age_s=max_motor_age_s)
-        self._extractor.motor_scale = motor_scale
+        self._extractor = FeatureExtractor(feature_set, rate_hz, g, max_state_age_s=p.max_state_age_s,
+                                           max_motor_age_s=p.max_motor_age_s)
+        self._extractor.motor_scale = p.motor_scale
         self._pairer = StatePairer()
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._msg = Features()
-        self._msg.header.frame_id = str(self.declare_parameter('frame_id', ODOM_FRAME, ParameterDescriptor(
-            description='frame_id of features (the world frame its quantities are in: estimator_node\'s '
-                        'world_frame_id)', read_only=True)).value)
+        self._msg.header.frame_id = p.frame_id
         self._msg.feature_set = feature_set
         self._msg.names = list(self._extractor.names)
         self._msg.feature_rate_hz = float(rate_hz)
@@ -131,10 +131,10 @@ class FeatureNode(Node):
                            self.create_subscription(MotorCommands, 'motor_commands', self._on_motors, INPUT_QOS))
         self._state_subs = (self.create_subscription(Odometry, 'odom', self._on_odom, INPUT_QOS),
                             self.create_subscription(Vector3Stamped, 'state/accel_world', self._on_accel, INPUT_QOS))
-        self.io_loop = declare_io_loop(self)
+        self.io_loop = check_io_loop(p)
         # Every input is judged against this node's own clock and against what the vehicle can produce first
         # (issue 20): one message stamped in the future, or carrying 1e30, must not reach the extractor.
-        guard = declare_stamp_guard(self)
+        guard = stamp_guard(p)
         self._node_clock = NodeClock(self)
         self._limits = Limits()
         self.input_rejections: Counter[str] = Counter()
@@ -153,7 +153,8 @@ class FeatureNode(Node):
             extra=lambda: {f'rejected.{k}': v for k, v in self._extractor.rejections.items()}
             | {'unpaired_state_dropped': self._pairer.dropped})
         self.get_logger().info(f'features {feature_set} {list(self._extractor.names)} at {rate_hz:g} Hz, G {g:g}')
-        self.parameters_locked = declare_parameter_lock(self)  # normalisation_g too: sysid then cannot set it
+        # normalisation_g too: sysid then cannot set it
+        self.parameters_locked = lock_parameters(self, p.parameters_locked)
 
     @property
     def extractor(self) -> FeatureExtractor:

@@ -33,10 +33,10 @@ import json
 import sys
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from std_msgs.msg import Bool
@@ -45,70 +45,106 @@ from std_srvs.srv import Trigger
 from hdi_detector.health import ERROR, OK, Status
 from hdi_detector.nodes.diagnostics import Diagnostics
 from hdi_detector.nodes.node_main import run_node
-from hdi_detector.nodes.node_guard import declare_parameter_lock
+from hdi_detector.nodes.node_guard import ParameterLockParams, lock_parameters
+from hdi_detector.nodes.parameters import config_from, declare_parameters, param
 from hdi_detector.gripper.backend import GripperBackend, GripperStatus, NullGripper
+from hdi_detector.gripper.config import DynamixelConfig, MavlinkGripperConfig
 from hdi_detector.gripper.handover import Actions, DetectionInput, HandoverParams, HandoverState, HandoverStateMachine
 from hdi_detector.gripper.servo_worker import ServoWorker
 from hdi_detector_msgs.msg import ControllerOverride, Detection, GripperState
 
 _LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
-# name: (default, description, (min, max) or choices)
-_PARAMS: dict[str, tuple[object, str, object]] = {
-    'backend': ('dynamixel', 'gripper backend: dynamixel | mavlink | none', ('dynamixel', 'mavlink', 'none')),
-    'port': ('/dev/ttyUSB0', 'Dynamixel serial device (e.g. /dev/ttyUSB0, or the ax12_sim --link path)', None),
-    'baud': (1_000_000, 'Dynamixel baud rate [bps] (AX-12A factory: 1000000)', (9600, 4_000_000)),
-    'servo_id': (1, 'Dynamixel ID (AX-12A factory: 1)', (0, 253)),
-    'open_position': (620, 'goal position that releases the payload [AX-12A units, 0.293 deg]', (0, 1023)),
-    'closed_position': (420, 'goal position that grips the payload [AX-12A units]', (0, 1023)),
-    'position_tolerance': (15, 'read-back within this of open_position counts as open [units]', (0, 200)),
-    'moving_speed': (0, 'AX-12A Moving Speed: 0 = maximum (no speed control), else x 0.111 rpm', (0, 1023)),
-    'torque_limit': (512, 'AX-12A Torque Limit (grip compliance) [0..1023 of max torque]', (1, 1023)),
-    'latency_timer_ms': (8.0, 'status packet wait = tx time + 2 x this + 2 ms (USB latency_timer must be <= this)',
-                         (0.5, 100.0)),
-    'retries': (3, 'tries per servo transaction / MAVLink command', (1, 10)),
-    'max_comm_failures': (3, 'servo transactions in a row without a valid answer before FAULT', (1, 100)),
-    'mavlink_connection': ('udpout:127.0.0.1:14555', 'pymavlink connection string to the flight controller', None),
-    'mavlink_command': ('gripper', 'gripper (MAV_CMD_DO_GRIPPER) | servo (MAV_CMD_DO_SET_SERVO)', ('gripper', 'servo')),
-    'mavlink_gripper_instance': (1, 'MAV_CMD_DO_GRIPPER param1', (0, 6)),
-    'mavlink_servo_instance': (9, 'MAV_CMD_DO_SET_SERVO param1 (servo output)', (1, 32)),
-    'mavlink_open_pwm_us': (1900, 'DO_SET_SERVO PWM that opens [us]', (800, 2200)),
-    'mavlink_closed_pwm_us': (1100, 'DO_SET_SERVO PWM that closes [us]', (800, 2200)),
-    'mavlink_target_system': (1, 'vehicle system id (0: the first heartbeat)', (0, 255)),
-    'mavlink_ack_timeout_s': (0.3, 'COMMAND_ACK wait per try [s]', (0.01, 5.0)),
-    'hold_time_s': (2.0, 'hold position this long from the confirmed pull (compliance, section 4.5.1) [s]',
-                    (0.0, 30.0)),
-    'release_delay_s': (0.0, 'confirmed pull -> open command; 0 = open together with the hold [s]', (0.0, 5.0)),
-    'max_detection_age_s': (0.25, 'older detections (node clock - header.stamp) never release [s]', (0.001, 5.0)),
-    'open_timeout_s': (1.0, 'open command -> read back open, else FAULT [s, wall clock]', (0.05, 10.0)),
-    'close_timeout_s': (3.0, 'close command -> read back closed, else FAULT [s, wall clock]', (0.05, 30.0)),
-    'hover_speed_threshold_mps': (0.3, '|odom twist.linear| below this counts as hovering [m/s]', (0.0, 5.0)),
-    'hover_grace_s': (1.5, 'hovering at some time within this long before the pull counts [s]', (0.0, 10.0)),
-    'max_odom_age_s': (0.5, 'odometry older than this: no hover, no release [s]', (0.01, 10.0)),
-    'manual_requires_hover': (True, 'the manual release service also requires hovering', None),
-    'override_grace_s': (2.0, 'no release until this long after the last active control/override (an MRFT '
-                         'identification run makes the vehicle oscillate) [s]', (0.0, 60.0)),
-    'payload_at_start': (True, 'close on the first connection and start CARRYING (else open, EMPTY)', None),
-    'max_future_stamp_s': (0.1, 'detections and odometry stamped further after the node clock are refused [s]',
-                           (0.001, 1.0)),
-    'hover_min_duration_s': (0.1, 'hovering = every odometry sample slow for this long (one sample never '
-                             'suffices) [s]', (0.0, 5.0)),
-    'confirmation_steps': (0, "the gripper's own n: consecutive pull steps it must receive itself, each "
-                           "confirmed by the detector too; 0 = the shipped model's n (the message's n is ignored)",
-                           (0, 100000)),
-    'accepted_model_id': ('', "model_id a detection must carry; '' = the shipped model's id", None),
-    'detector_node': ('/detector_node', 'fully qualified name of the only node trusted to publish detection '
-                      "(publisher identity from the ROS graph; '' = any publisher, tests only)", None),
-    'estimator_node': ('/estimator_node', "fully qualified name of the only node trusted to publish odom ('' = any)",
-                       None),
-    'trust_check_period_s': (0.5, 'how often the publishers of detection and odom are looked up (and once more '
-                             'before every release) [s]', (0.01, 10.0)),
-    'services_locked': (False, 'refuse gripper/release and gripper/reload (true on the vehicle configs: nobody '
-                        'on the DDS domain can open the gripper by a service call)', None),
-    'poll_rate_hz': (50.0, 'servo read-back rate [Hz]', (1.0, 500.0)),
-    'reconnect_period_s': (1.0, 'retry period while the backend is disconnected [s]', (0.05, 60.0)),
-    'state_rate_hz': (10.0, 'periodic gripper/state rate (also published on every change) [Hz]', (0.1, 100.0)),
-}
+_H, _D, _M = HandoverParams, DynamixelConfig, MavlinkGripperConfig   # the defaults are theirs
+
+
+@dataclass(frozen=True)
+class GripperNodeParams(ParameterLockParams):
+    """gripper_node's parameters, all read at start-up (read-only). Where HandoverParams, DynamixelConfig or
+    MavlinkGripperConfig (mavlink_ + its name) has the field, the default is theirs."""
+
+    backend: str = param('dynamixel', 'gripper backend: dynamixel | mavlink | none', read_only=True,
+                         choices=('dynamixel', 'mavlink', 'none'))
+    port: str = param(_D.port, 'Dynamixel serial device (e.g. /dev/ttyUSB0, or the ax12_sim --link path)',
+                      read_only=True)
+    baud: int = param(_D.baud, 'Dynamixel baud rate [bps] (AX-12A factory: 1000000)', (9600, 4_000_000), read_only=True)
+    servo_id: int = param(_D.servo_id, 'Dynamixel ID (AX-12A factory: 1)', (0, 253), read_only=True)
+    open_position: int = param(_D.open_position, 'goal position that releases the payload [AX-12A units, 0.293 deg]',
+                               (0, 1023), read_only=True)
+    closed_position: int = param(_D.closed_position, 'goal position that grips the payload [AX-12A units]',
+                                 (0, 1023), read_only=True)
+    position_tolerance: int = param(_D.position_tolerance, 'read-back within this of open_position counts as open '
+                                    '[units]', (0, 200), read_only=True)
+    moving_speed: int = param(_D.moving_speed, 'AX-12A Moving Speed: 0 = maximum (no speed control), else x 0.111 '
+                              'rpm', (0, 1023), read_only=True)
+    torque_limit: int = param(_D.torque_limit, 'AX-12A Torque Limit (grip compliance) [0..1023 of max torque]',
+                              (1, 1023), read_only=True)
+    latency_timer_ms: float = param(_D.latency_timer_ms, 'status packet wait = tx time + 2 x this + 2 ms (USB '
+                                    'latency_timer must be <= this)', (0.5, 100.0), read_only=True)
+    retries: int = param(_D.retries, 'tries per servo transaction / MAVLink command', (1, 10), read_only=True)
+    max_comm_failures: int = param(3, 'servo transactions in a row without a valid answer before FAULT', (1, 100),
+                                   read_only=True)
+    mavlink_connection: str = param(_M.connection, 'pymavlink connection string to the flight controller',
+                                    read_only=True)
+    mavlink_command: str = param(_M.command, 'gripper (MAV_CMD_DO_GRIPPER) | servo (MAV_CMD_DO_SET_SERVO)',
+                                 read_only=True, choices=('gripper', 'servo'))
+    mavlink_gripper_instance: int = param(_M.gripper_instance, 'MAV_CMD_DO_GRIPPER param1', (0, 6), read_only=True)
+    mavlink_servo_instance: int = param(_M.servo_instance, 'MAV_CMD_DO_SET_SERVO param1 (servo output)', (1, 32),
+                                        read_only=True)
+    mavlink_open_pwm_us: int = param(_M.open_pwm_us, 'DO_SET_SERVO PWM that opens [us]', (800, 2200), read_only=True)
+    mavlink_closed_pwm_us: int = param(_M.closed_pwm_us, 'DO_SET_SERVO PWM that closes [us]', (800, 2200),
+                                       read_only=True)
+    mavlink_target_system: int = param(_M.target_system, 'vehicle system id (0: the first heartbeat)', (0, 255),
+                                       read_only=True)
+    mavlink_ack_timeout_s: float = param(_M.ack_timeout_s, 'COMMAND_ACK wait per try [s]', (0.01, 5.0),
+                                         read_only=True)
+    hold_time_s: float = param(_H.hold_time_s, 'hold position this long from the confirmed pull (compliance, '
+                               'section 4.5.1) [s]', (0.0, 30.0), read_only=True)
+    release_delay_s: float = param(_H.release_delay_s, 'confirmed pull -> open command; 0 = open together with the '
+                                   'hold [s]', (0.0, 5.0), read_only=True)
+    max_detection_age_s: float = param(_H.max_detection_age_s, 'older detections (node clock - header.stamp) never '
+                                       'release [s]', (0.001, 5.0), read_only=True)
+    open_timeout_s: float = param(_H.open_timeout_s, 'open command -> read back open, else FAULT [s, wall clock]',
+                                  (0.05, 10.0), read_only=True)
+    close_timeout_s: float = param(_H.close_timeout_s, 'close command -> read back closed, else FAULT [s, wall '
+                                   'clock]', (0.05, 30.0), read_only=True)
+    hover_speed_threshold_mps: float = param(_H.hover_speed_threshold_mps, '|odom twist.linear| below this counts '
+                                             'as hovering [m/s]', (0.0, 5.0), read_only=True)
+    hover_grace_s: float = param(_H.hover_grace_s, 'hovering at some time within this long before the pull counts '
+                                 '[s]', (0.0, 10.0), read_only=True)
+    max_odom_age_s: float = param(_H.max_odom_age_s, 'odometry older than this: no hover, no release [s]',
+                                  (0.01, 10.0), read_only=True)
+    manual_requires_hover: bool = param(_H.manual_requires_hover, 'the manual release service also requires '
+                                        'hovering', read_only=True)
+    override_grace_s: float = param(_H.override_grace_s, 'no release until this long after the last active '
+                                    'control/override (an MRFT identification run makes the vehicle oscillate) [s]',
+                                    (0.0, 60.0), read_only=True)
+    payload_at_start: bool = param(_H.payload_at_start, 'close on the first connection and start CARRYING (else '
+                                   'open, EMPTY)', read_only=True)
+    max_future_stamp_s: float = param(_H.max_future_stamp_s, 'detections and odometry stamped further after the '
+                                      'node clock are refused [s]', (0.001, 1.0), read_only=True)
+    hover_min_duration_s: float = param(_H.hover_min_duration_s, 'hovering = every odometry sample slow for this '
+                                        'long (one sample never suffices) [s]', (0.0, 5.0), read_only=True)
+    # Not HandoverParams' defaults (1, and '' = any model): 0 and '' here mean the shipped model's n and id.
+    confirmation_steps: int = param(0, "the gripper's own n: consecutive pull steps it must receive itself, each "
+                                    "confirmed by the detector too; 0 = the shipped model's n (the message's n is "
+                                    'ignored)', (0, 100000), read_only=True)
+    accepted_model_id: str = param('', "model_id a detection must carry; '' = the shipped model's id",
+                                   read_only=True)
+    detector_node: str = param('/detector_node', 'fully qualified name of the only node trusted to publish '
+                               "detection (publisher identity from the ROS graph; '' = any publisher, tests only)",
+                               read_only=True)
+    estimator_node: str = param('/estimator_node', "fully qualified name of the only node trusted to publish odom "
+                                "('' = any)", read_only=True)
+    trust_check_period_s: float = param(0.5, 'how often the publishers of detection and odom are looked up (and '
+                                        'once more before every release) [s]', (0.01, 10.0), read_only=True)
+    services_locked: bool = param(False, 'refuse gripper/release and gripper/reload (true on the vehicle configs: '
+                                  'nobody on the DDS domain can open the gripper by a service call)', read_only=True)
+    poll_rate_hz: float = param(50.0, 'servo read-back rate [Hz]', (1.0, 500.0), read_only=True)
+    reconnect_period_s: float = param(1.0, 'retry period while the backend is disconnected [s]', (0.05, 60.0),
+                                      read_only=True)
+    state_rate_hz: float = param(10.0, 'periodic gripper/state rate (also published on every change) [Hz]',
+                                 (0.1, 100.0), read_only=True)
 
 
 def shipped_model_meta() -> tuple[str, int]:
@@ -131,45 +167,23 @@ def untrusted_publishers(infos, trusted: str, topic: str) -> str:
     return ''
 
 
-def _descriptor(default: object, description: str, limits: object) -> ParameterDescriptor:
-    d = ParameterDescriptor(description=description, read_only=True)
-    if isinstance(limits, tuple) and len(limits) == 2 and not isinstance(limits[0], str):
-        if isinstance(default, float):
-            d.floating_point_range = [FloatingPointRange(from_value=float(limits[0]), to_value=float(limits[1]))]
-        elif isinstance(default, int) and not isinstance(default, bool):
-            d.integer_range = [IntegerRange(from_value=int(limits[0]), to_value=int(limits[1]), step=1)]
-    elif isinstance(limits, tuple):
-        d.additional_constraints = 'one of: ' + ', '.join(limits)
-    return d
-
-
 class GripperNode(Node):
     """Thin ROS wrapper: HandoverStateMachine + a backend in a ServoWorker thread."""
+
+    parameter_types = (GripperNodeParams,)
 
     def __init__(self, **kwargs) -> None:
         """Declare parameters, build the backend and the state machine, start the I/O thread."""
         super().__init__('gripper_node', **kwargs)
-        for name, (default, description, limits) in _PARAMS.items():
-            self.declare_parameter(name, default, _descriptor(default, description, limits))
-        v = {name: self.get_parameter(name).value for name in _PARAMS}
-        for name, (_, _, limits) in _PARAMS.items():
-            if isinstance(limits, tuple) and isinstance(limits[0], str) and v[name] not in limits:
-                raise ValueError(f'parameter {name} must be one of {limits}, got {v[name]!r}')
-        self._backend_name = str(v['backend'])
+        p = declare_parameters(self, GripperNodeParams)
+        self._backend_name = p.backend
         shipped_id, shipped_n = shipped_model_meta()
-        self._accepted_model_id = str(v['accepted_model_id']) or shipped_id
-        n = int(v['confirmation_steps']) or shipped_n
-        self._sm = HandoverStateMachine(HandoverParams(
-            hold_time_s=v['hold_time_s'], release_delay_s=v['release_delay_s'],
-            max_detection_age_s=v['max_detection_age_s'], open_timeout_s=v['open_timeout_s'],
-            close_timeout_s=v['close_timeout_s'], hover_speed_threshold_mps=v['hover_speed_threshold_mps'],
-            hover_grace_s=v['hover_grace_s'], max_odom_age_s=v['max_odom_age_s'],
-            manual_requires_hover=bool(v['manual_requires_hover']), payload_at_start=bool(v['payload_at_start']),
-            override_grace_s=v['override_grace_s'], max_future_stamp_s=v['max_future_stamp_s'],
-            hover_min_duration_s=v['hover_min_duration_s'], confirmation_steps=n,
-            accepted_model_id=self._accepted_model_id))
-        self._services_locked = bool(v['services_locked'])
-        self._trusted = {'detection': str(v['detector_node']), 'odom': str(v['estimator_node'])}
+        self._accepted_model_id = p.accepted_model_id or shipped_id
+        n = p.confirmation_steps or shipped_n
+        self._sm = HandoverStateMachine(config_from(HandoverParams, p, confirmation_steps=n,
+                                                    accepted_model_id=self._accepted_model_id))
+        self._services_locked = p.services_locked
+        self._trusted = {'detection': p.detector_node, 'odom': p.estimator_node}
         self._untrusted = {'detection': '', 'odom': ''}
         self.untrusted_odom = 0
         self._sm.trust_check = self._check_publishers  # once more, synchronously, before any release
@@ -186,8 +200,8 @@ class GripperNode(Node):
         self.create_service(Trigger, 'gripper/release', self._on_release)
         self.create_service(Trigger, 'gripper/reload', self._on_reload)
         self.create_timer(0.02, self._on_tick)
-        self.create_timer(float(v['trust_check_period_s']), self._refresh_trust)
-        self.create_timer(1.0 / float(v['state_rate_hz']), self._on_state_timer)
+        self.create_timer(p.trust_check_period_s, self._refresh_trust)
+        self.create_timer(1.0 / p.state_rate_hz, self._on_state_timer)
         self.diagnostics = Diagnostics(self, hardware_id=self._backend_name)
         self.diagnostics.add(self._handover_status)
         self._publish_hold(False)
@@ -195,37 +209,27 @@ class GripperNode(Node):
         # Assigned before the thread starts: its first read-back (connected) can arrive before start() returns,
         # and the close it commands goes through self._worker (seen on a loaded machine: the close was lost, and
         # the gripper faulted 3 s later without ever closing).
-        self._worker = ServoWorker(self._make_backend(v), self._on_status,
-                                   poll_period_s=1.0 / float(v['poll_rate_hz']),
-                                   reconnect_period_s=float(v['reconnect_period_s']),
-                                   max_comm_failures=int(v['max_comm_failures']))
+        self._worker = ServoWorker(self._make_backend(p), self._on_status, poll_period_s=1.0 / p.poll_rate_hz,
+                                   reconnect_period_s=p.reconnect_period_s, max_comm_failures=p.max_comm_failures)
         self._worker.start()
-        declare_parameter_lock(self)  # every other parameter is read-only already; this also freezes use_sim_time
+        # Every other parameter is read-only already; this also freezes use_sim_time.
+        lock_parameters(self, p.parameters_locked)
         self.get_logger().info(f'accepting detections of model {self._accepted_model_id!r} from '
                                f'{self._trusted["detection"] or "any node"}, n={n} (own count); odometry from '
                                f'{self._trusted["odom"] or "any node"}; services '
                                f'{"locked" if self._services_locked else "open"}')
         self.get_logger().info(f'gripper backend {self._backend_name}'
-                               + (f' on {v["port"]} (ID {v["servo_id"]}, {v["baud"]} bps)'
+                               + (f' on {p.port} (ID {p.servo_id}, {p.baud} bps)'
                                   if self._backend_name == 'dynamixel' else '')
-                               + (f' via {v["mavlink_connection"]}' if self._backend_name == 'mavlink' else ''))
+                               + (f' via {p.mavlink_connection}' if self._backend_name == 'mavlink' else ''))
 
-    def _make_backend(self, v: dict) -> GripperBackend:
+    def _make_backend(self, p: GripperNodeParams) -> GripperBackend:
         if self._backend_name == 'dynamixel':
-            from hdi_detector.gripper.dynamixel_gripper import DynamixelConfig, DynamixelGripper
-            return DynamixelGripper(DynamixelConfig(
-                port=v['port'], baud=v['baud'], servo_id=v['servo_id'], open_position=v['open_position'],
-                closed_position=v['closed_position'], position_tolerance=v['position_tolerance'],
-                moving_speed=v['moving_speed'], torque_limit=v['torque_limit'],
-                latency_timer_ms=v['latency_timer_ms'], retries=v['retries']))
+            from hdi_detector.gripper.dynamixel_gripper import DynamixelGripper
+            return DynamixelGripper(config_from(DynamixelConfig, p))
         if self._backend_name == 'mavlink':
-            from hdi_detector.gripper.mavlink_gripper import MavlinkGripper, MavlinkGripperConfig
-            return MavlinkGripper(MavlinkGripperConfig(
-                connection=v['mavlink_connection'], command=v['mavlink_command'],
-                gripper_instance=v['mavlink_gripper_instance'], servo_instance=v['mavlink_servo_instance'],
-                open_pwm_us=v['mavlink_open_pwm_us'], closed_pwm_us=v['mavlink_closed_pwm_us'],
-                target_system=v['mavlink_target_system'], ack_timeout_s=v['mavlink_ack_timeout_s'],
-                retries=v['retries']))
+            from hdi_detector.gripper.mavlink_gripper import MavlinkGripper
+            return MavlinkGripper(config_from(MavlinkGripperConfig, p, 'mavlink_', retries=p.retries))
         return NullGripper()
 
     # ------------------------------------------------------------------ helpers

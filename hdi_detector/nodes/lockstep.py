@@ -38,6 +38,8 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
+from hdi_detector.nodes.parameters import declare_parameters, param
+
 ACK_TOPIC = '/lockstep/ack'
 RESUME_TOPIC = '/lockstep/resume'
 PAUSED_TOPIC = '/lockstep/paused'   # sim_node: the instant it holds at, once the step before it is consumed
@@ -252,14 +254,21 @@ def published_stamps_ns() -> dict[str, int]:
     return _OUT_STAMP_NS
 
 
+@dataclass(frozen=True)
+class ParticipantParams:
+    """The ``lockstep`` parameter node_main's :class:`Participant` declares on every node that has none."""
+
+    lockstep: bool = param(False, 'Take part in lock-step simulation: report what this node consumed and published '
+                           f'on {ACK_TOPIC}, so sim_node steps only when the chain has consumed the last step',
+                           read_only=True)
+
+
 class Participant:
     """A node's side: with ``lockstep:=true`` records what it takes and publishes acks."""
 
     def __init__(self, node: Any, publish_acks: bool | None = None) -> None:
         """Attach to ``node`` (after it created its endpoints). ``publish_acks`` None: the ``lockstep``
         parameter decides (declared here when the node has not declared it itself)."""
-        from rcl_interfaces.msg import ParameterDescriptor, ParameterType
-
         self.node = node
         self.in_stamp_ns: dict[str, int] = {}
         self._in_version = 0
@@ -267,11 +276,8 @@ class Participant:
         self._flushed_at = 0.0
         if getattr(node, 'is_lockstep_clock', False):
             publish_acks = False   # sim_node: the clock waits for the acks, it sends none
-        if not node.has_parameter(PARAM):
-            node.declare_parameter(PARAM, False, ParameterDescriptor(
-                type=ParameterType.PARAMETER_BOOL, read_only=True,
-                description='Take part in lock-step simulation: report what this node consumed and published on '
-                            f'{ACK_TOPIC}, so sim_node steps only when the chain has consumed the last step'))
+        if not node.has_parameter(PARAM):   # sim_node and bag_player declare their own
+            declare_parameters(node, ParticipantParams)
         if publish_acks is None:
             publish_acks = bool(node.get_parameter(PARAM).value)
         self.enabled = bool(publish_acks)

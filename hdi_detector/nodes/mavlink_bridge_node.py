@@ -21,9 +21,9 @@ import math
 import sys
 import threading
 import time
+from dataclasses import dataclass
 
 from geometry_msgs.msg import PoseStamped
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
@@ -34,10 +34,10 @@ from sensor_msgs.msg import Imu
 from hdi_detector.health import ERROR, OK, WARN, Status
 from hdi_detector.nodes.diagnostics import Diagnostics
 from hdi_detector.nodes.node_main import run_node
+from hdi_detector.nodes.parameters import config_from, declare_parameters, param
 from hdi_detector.mavlink.bridge import (AttitudeSample, BridgeConfig, ImuSample, LinkEvent, LinkState, MavlinkBridge,
                                          MotorSample, PoseSample, SetpointSample)
 from hdi_detector.mavlink.cdr_patch import IMU_FIELDS, MOTOR_FIELDS, POSE_FIELDS, StampedCdrTemplate
-from hdi_detector.mavlink.motors import PX4_QUAD_X_SPIN_MAP
 from hdi_detector_msgs.msg import MotorCommands
 
 _BATCH = 8  # messages decoded per lock hold in the reader thread
@@ -45,91 +45,89 @@ _BATCHES_PER_SUPERVISION = 64
 _LEVELS = {LinkState.UP: OK, LinkState.WAITING: WARN, LinkState.LOST: ERROR, LinkState.DISCONNECTED: ERROR}
 
 
+_B = BridgeConfig   # the defaults are its own where it has the field
+
+
 # Every parameter is read once at start-up (the link is built from them), hence read-only: a runtime change
 # would be accepted and silently ignored otherwise.
-def _float(lo: float, hi: float, text: str) -> ParameterDescriptor:
-    return ParameterDescriptor(description=text, read_only=True,
-                               floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi)])
+@dataclass(frozen=True)
+class MavlinkBridgeNodeParams:
+    """mavlink_bridge_node's parameters (all read-only); the fields named like BridgeConfig's make it."""
+
+    connection: str = param(_B.connection, (
+        'MAVLink connection: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT, or a serial device '
+        '(/dev/ttyACM0, /dev/ttyUSB0:921600). udpin/tcpin listen on HOST only: the default is loopback (an autopilot '
+        'on this computer, or PX4 SITL); give the one interface the autopilot is on, never 0.0.0.0 on a vehicle '
+        'whose other networks are not trusted (anyone reaching it can inject IMU and setpoints)'), read_only=True)
+    baud: int = param(_B.baud, 'Serial baud rate (serial devices only)', (1200, 12_000_000), read_only=True)
+    source_system: int = param(_B.source_system, "Our MAVLink system id (normally the vehicle's)", (1, 255),
+                               read_only=True)
+    source_component: int = param(_B.source_component, 'Our MAVLink component id (192 = '
+                                  'MAV_COMP_ID_ONBOARD_COMPUTER2; the MAVLink gripper backend uses 191)', (1, 255),
+                                  read_only=True)
+    target_system: int = param(_B.target_system, 'Autopilot system id; 0 = lock onto the first autopilot heartbeat',
+                               (0, 255), read_only=True)
+    target_component: int = param(_B.target_component, 'Autopilot component id (1 = MAV_COMP_ID_AUTOPILOT1); 0 = '
+                                  'any', (0, 255), read_only=True)
+    heartbeat_timeout_s: float = param(_B.heartbeat_timeout_s, 'Link declared lost after this long without an '
+                                       'autopilot heartbeat [s]', (0.05, 60.0), read_only=True)
+    heartbeat_period_s: float = param(_B.heartbeat_period_s, 'Period of our own HEARTBEAT to the autopilot [s]',
+                                      (0.05, 10.0), read_only=True)
+    reconnect_period_s: float = param(_B.reconnect_period_s, 'While lost or unopened: reopen the connection this '
+                                      'often [s]', (0.05, 60.0), read_only=True)
+    time_window_s: float = param(_B.time_window_s, 'Sliding window of the min(receive - autopilot time) clock '
+                                 'offset [s]', (0.1, 600.0), read_only=True)
+    reboot_backstep_s: float = param(_B.reboot_backstep_s, 'Autopilot time going back by more than this = reboot '
+                                     '[s]', (0.001, 3600.0), read_only=True)
+    pwm_min_us: float = param(_B.pwm_min_us, 'Actuator output value mapped to command 0 (PWM us; 0.0 for outputs '
+                              'already normalised)', (-3000.0, 3000.0), read_only=True)
+    pwm_max_us: float = param(_B.pwm_max_us, 'Actuator output value mapped to command 1 (PWM us; 1.0 for outputs '
+                              'already normalised)', (-3000.0, 3000.0), read_only=True)
+    motor_map: tuple[int, ...] = param(_B.motor_map, (
+        '1-based autopilot output channel of our motors 1..4 (MotorCommands.msg numbering); default [4, 2, 3, 1] '
+        'keeps spin direction on a PX4/ArduPilot quad-x, [2, 4, 1, 3] keeps positions'), read_only=True)
+    imu_source: str = param(_B.imu_source, "'auto' (HIGHRES_IMU once seen, else SCALED_IMU), 'highres' or 'scaled'",
+                            read_only=True)
+    imu_instance: int = param(_B.imu_instance, 'HIGHRES_IMU id (IMU instance) to publish', (0, 255), read_only=True)
+    motor_source: str = param(_B.motor_source, "'auto' (ACTUATOR_OUTPUT_STATUS once seen), 'actuator_output_status' "
+                              "or 'servo_output_raw'", read_only=True)
+    attitude_max_age_s: float = param(_B.attitude_max_age_s, 'mocap/pose needs an attitude within this of the '
+                                      'position [s]', (0.001, 10.0), read_only=True)
+    answer_timesync: bool = param(_B.answer_timesync, "Answer the autopilot's TIMESYNC requests with our ROS time",
+                                  read_only=True)
+    forward_mocap: bool = param(False, 'Forward mocap_input_topic to the autopilot as ATT_POS_MOCAP (as MAVROS '
+                                'mocap)', read_only=True)
+    mocap_input_topic: str = param('mocap/external_pose', 'External (e.g. VRPN) pose to forward, ENU world',
+                                   read_only=True)
+    imu_rate_hz: float = param(0.0, 'Stream rate requested for the IMU message on link up; 0 = leave', (0.0, 2000.0),
+                               read_only=True)
+    attitude_rate_hz: float = param(0.0, 'Rate requested for ATTITUDE_QUATERNION; 0 = leave', (0.0, 2000.0),
+                                    read_only=True)
+    position_rate_hz: float = param(0.0, 'Rate requested for LOCAL_POSITION_NED; 0 = leave', (0.0, 2000.0),
+                                    read_only=True)
+    motor_rate_hz: float = param(0.0, 'Rate requested for the motor output message; 0 = leave', (0.0, 2000.0),
+                                 read_only=True)
+    setpoint_rate_hz: float = param(0.0, 'Rate requested for POSITION_TARGET_LOCAL_NED; 0 = leave', (0.0, 2000.0),
+                                    read_only=True)
+    frame_id: str = param('base_link', 'frame_id of imu/data_raw and motor_commands (FLU body)', read_only=True)
+    world_frame_id: str = param('map', 'frame_id of mocap/pose and setpoint (ENU; REP-105 map, as MAVROS '
+                                'local_position)', read_only=True)
+    diagnostics_period_s: float = param(1.0, 'Period of the diagnostics message [s]', (0.05, 60.0), read_only=True)
+    poll_timeout_s: float = param(0.01, 'Reader thread: select timeout (bounds supervision latency) [s]',
+                                  (0.0005, 1.0), read_only=True)
 
 
-def _int(lo: int, hi: int, text: str) -> ParameterDescriptor:
-    return ParameterDescriptor(description=text, read_only=True,
-                               integer_range=[IntegerRange(from_value=lo, to_value=hi, step=1)])
+def _rates(p: MavlinkBridgeNodeParams) -> dict[str, float]:
+    imu = 'SCALED_IMU' if p.imu_source == 'scaled' else 'HIGHRES_IMU'
+    motor = 'SERVO_OUTPUT_RAW' if p.motor_source == 'servo_output_raw' else 'ACTUATOR_OUTPUT_STATUS'
+    wanted = {imu: p.imu_rate_hz, 'ATTITUDE_QUATERNION': p.attitude_rate_hz, 'LOCAL_POSITION_NED': p.position_rate_hz,
+              motor: p.motor_rate_hz, 'POSITION_TARGET_LOCAL_NED': p.setpoint_rate_hz}
+    return {name: rate for name, rate in wanted.items() if rate > 0.0}
 
 
-def _text(text: str) -> ParameterDescriptor:
-    return ParameterDescriptor(description=text, read_only=True)
-
-
-# name -> (default, descriptor).
-PARAMETERS: dict[str, tuple[object, ParameterDescriptor]] = {
-    'connection': ('udpin:127.0.0.1:14540', _text(
-        'MAVLink connection: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT, or a serial '
-        'device (/dev/ttyACM0, /dev/ttyUSB0:921600). udpin/tcpin listen on HOST only: the default is loopback '
-        '(an autopilot on this computer, or PX4 SITL); give the one interface the autopilot is on, never 0.0.0.0 '
-        'on a vehicle whose other networks are not trusted (anyone reaching it can inject IMU and setpoints)')),
-    'baud': (921600, _int(1200, 12_000_000, 'Serial baud rate (serial devices only)')),
-    'source_system': (1, _int(1, 255, 'Our MAVLink system id (normally the vehicle\'s)')),
-    'source_component': (192, _int(1, 255, 'Our MAVLink component id (192 = MAV_COMP_ID_ONBOARD_COMPUTER2; the '
-                                           'MAVLink gripper backend uses 191)')),
-    'target_system': (0, _int(0, 255, 'Autopilot system id; 0 = lock onto the first autopilot heartbeat')),
-    'target_component': (1, _int(0, 255, 'Autopilot component id (1 = MAV_COMP_ID_AUTOPILOT1); 0 = any')),
-    'heartbeat_timeout_s': (3.0, _float(0.05, 60.0, 'Link declared lost after this long without an autopilot '
-                                                    'heartbeat [s]')),
-    'heartbeat_period_s': (1.0, _float(0.05, 10.0, 'Period of our own HEARTBEAT to the autopilot [s]')),
-    'reconnect_period_s': (1.0, _float(0.05, 60.0, 'While lost or unopened: reopen the connection this often [s]')),
-    'time_window_s': (10.0, _float(0.1, 600.0, 'Sliding window of the min(receive - autopilot time) clock offset [s]')),
-    'reboot_backstep_s': (1.0, _float(0.001, 3600.0, 'Autopilot time going back by more than this = reboot [s]')),
-    'pwm_min_us': (1000.0, _float(-3000.0, 3000.0, 'Actuator output value mapped to command 0 (PWM us; 0.0 for '
-                                                   'outputs already normalised)')),
-    'pwm_max_us': (2000.0, _float(-3000.0, 3000.0, 'Actuator output value mapped to command 1 (PWM us; 1.0 for '
-                                                   'outputs already normalised)')),
-    'motor_map': (list(PX4_QUAD_X_SPIN_MAP), ParameterDescriptor(
-        description='1-based autopilot output channel of our motors 1..4 (MotorCommands.msg numbering); default '
-                    '[4, 2, 3, 1] keeps spin direction on a PX4/ArduPilot quad-x, [2, 4, 1, 3] keeps positions',
-        read_only=True)),
-    'imu_source': ('auto', _text("'auto' (HIGHRES_IMU once seen, else SCALED_IMU), 'highres' or 'scaled'")),
-    'imu_instance': (0, _int(0, 255, 'HIGHRES_IMU id (IMU instance) to publish')),
-    'motor_source': ('auto', _text("'auto' (ACTUATOR_OUTPUT_STATUS once seen), 'actuator_output_status' or "
-                                   "'servo_output_raw'")),
-    'attitude_max_age_s': (0.1, _float(0.001, 10.0, 'mocap/pose needs an attitude within this of the position [s]')),
-    'answer_timesync': (True, _text('Answer the autopilot\'s TIMESYNC requests with our ROS time')),
-    'forward_mocap': (False, _text('Forward mocap_input_topic to the autopilot as ATT_POS_MOCAP (as MAVROS mocap)')),
-    'mocap_input_topic': ('mocap/external_pose', _text('External (e.g. VRPN) pose to forward, ENU world')),
-    'imu_rate_hz': (0.0, _float(0.0, 2000.0, 'Stream rate requested for the IMU message on link up; 0 = leave')),
-    'attitude_rate_hz': (0.0, _float(0.0, 2000.0, 'Rate requested for ATTITUDE_QUATERNION; 0 = leave')),
-    'position_rate_hz': (0.0, _float(0.0, 2000.0, 'Rate requested for LOCAL_POSITION_NED; 0 = leave')),
-    'motor_rate_hz': (0.0, _float(0.0, 2000.0, 'Rate requested for the motor output message; 0 = leave')),
-    'setpoint_rate_hz': (0.0, _float(0.0, 2000.0, 'Rate requested for POSITION_TARGET_LOCAL_NED; 0 = leave')),
-    'frame_id': ('base_link', _text('frame_id of imu/data_raw and motor_commands (FLU body)')),
-    'world_frame_id': ('map', _text('frame_id of mocap/pose and setpoint (ENU; REP-105 map, as MAVROS local_position)')),
-    'diagnostics_period_s': (1.0, _float(0.05, 60.0, 'Period of the diagnostics message [s]')),
-    'poll_timeout_s': (0.01, _float(0.0005, 1.0, 'Reader thread: select timeout (bounds supervision latency) [s]')),
-}
-
-
-def _rates(p: dict[str, object]) -> dict[str, float]:
-    imu = 'SCALED_IMU' if p['imu_source'] == 'scaled' else 'HIGHRES_IMU'
-    motor = 'SERVO_OUTPUT_RAW' if p['motor_source'] == 'servo_output_raw' else 'ACTUATOR_OUTPUT_STATUS'
-    wanted = {imu: p['imu_rate_hz'], 'ATTITUDE_QUATERNION': p['attitude_rate_hz'],
-              'LOCAL_POSITION_NED': p['position_rate_hz'], motor: p['motor_rate_hz'],
-              'POSITION_TARGET_LOCAL_NED': p['setpoint_rate_hz']}
-    return {name: float(rate) for name, rate in wanted.items() if float(rate) > 0.0}
-
-
-def config_from_parameters(p: dict[str, object]) -> BridgeConfig:
+def config_from_parameters(p: MavlinkBridgeNodeParams) -> BridgeConfig:
     """BridgeConfig from the node's parameter values (raises ValueError on an inconsistent set)."""
-    return BridgeConfig(
-        connection=str(p['connection']), baud=int(p['baud']), source_system=int(p['source_system']),
-        source_component=int(p['source_component']), target_system=int(p['target_system']),
-        target_component=int(p['target_component']), heartbeat_timeout_s=float(p['heartbeat_timeout_s']),
-        heartbeat_period_s=float(p['heartbeat_period_s']), reconnect_period_s=float(p['reconnect_period_s']),
-        time_window_s=float(p['time_window_s']), reboot_backstep_s=float(p['reboot_backstep_s']),
-        pwm_min_us=float(p['pwm_min_us']), pwm_max_us=float(p['pwm_max_us']),
-        motor_map=tuple(int(c) for c in p['motor_map']), imu_source=str(p['imu_source']),
-        imu_instance=int(p['imu_instance']), motor_source=str(p['motor_source']),
-        attitude_max_age_s=float(p['attitude_max_age_s']), answer_timesync=bool(p['answer_timesync']),
-        message_rates_hz=_rates(p))
+    return config_from(BridgeConfig, p, message_rates_hz=_rates(p))
 
 
 def _stamp_ns(stamp_s: float) -> int:
@@ -163,21 +161,19 @@ def _probe_matches(msg, msg_type) -> bool:
 class MavlinkBridgeNode(Node):
     """See the module doc."""
 
+    parameter_types = (MavlinkBridgeNodeParams,)
+
     def __init__(self, **kwargs) -> None:
         """Declare parameters, build the bridge, start the reader thread (extra kwargs go to rclpy Node)."""
         super().__init__('mavlink_bridge_node', **kwargs)
-        for name, (default, descriptor) in PARAMETERS.items():
-            self.declare_parameter(name, default, descriptor)
-        p = {name: self.get_parameter(name).value for name in PARAMETERS}
+        p = declare_parameters(self, MavlinkBridgeNodeParams)
         clock = self.get_clock()
         # Stamps on the node clock (sim time works); supervision on the monotonic clock (never stalls). Without
         # sim time the ROS clock is the system clock: read it directly (rclpy's Clock.now() costs ~15 us).
         sim_time = bool(self.get_parameter('use_sim_time').value)
         now_s = (lambda: clock.now().nanoseconds * 1e-9) if sim_time else time.time
         self.bridge = MavlinkBridge(config_from_parameters(p), now_s=now_s)
-        self._frame_id = str(p['frame_id'])
-        self._world_frame_id = str(p['world_frame_id'])
-        self._poll_timeout_s = float(p['poll_timeout_s'])
+        self._frame_id, self._world_frame_id, self._poll_timeout_s = p.frame_id, p.world_frame_id, p.poll_timeout_s
         self._lock = threading.Lock()
         self._published: dict[str, int] = {'imu/data_raw': 0, 'mocap/pose': 0, 'motor_commands': 0, 'setpoint': 0}
         self._last_rejected = 0
@@ -186,9 +182,9 @@ class MavlinkBridgeNode(Node):
         self._pub_pose = self.create_publisher(PoseStamped, 'mocap/pose', qos_profile_sensor_data)
         self._pub_motors = self.create_publisher(MotorCommands, 'motor_commands', qos_profile_sensor_data)
         self._pub_setpoint = self.create_publisher(PoseStamped, 'setpoint', 10)
-        if bool(p['forward_mocap']):
-            self.create_subscription(PoseStamped, str(p['mocap_input_topic']), self._on_mocap, qos_profile_sensor_data)
-        self.diagnostics = Diagnostics(self, float(p['diagnostics_period_s']))
+        if p.forward_mocap:
+            self.create_subscription(PoseStamped, p.mocap_input_topic, self._on_mocap, qos_profile_sensor_data)
+        self.diagnostics = Diagnostics(self, p.diagnostics_period_s)
         self.diagnostics.add(self._link_status)
 
         # Reused messages: publish() serialises at once, so refilling them is safe (and cheaper at 1 kHz).
@@ -210,7 +206,7 @@ class MavlinkBridgeNode(Node):
         self._running = True
         self._thread = threading.Thread(target=self._reader, name='mavlink_reader', daemon=True)
         self._thread.start()
-        mocap = f', forwarding {p["mocap_input_topic"]} as ATT_POS_MOCAP' if p['forward_mocap'] else ''
+        mocap = f', forwarding {p.mocap_input_topic} as ATT_POS_MOCAP' if p.forward_mocap else ''
         if self.bridge.spec.listens_on_every_interface:
             self.get_logger().warning(f'MAVLink bridge listens on every interface ({self.bridge.spec.describe()}): '
                                       'anyone who can reach this computer can inject IMU, pose and setpoints; '

@@ -1,8 +1,11 @@
 """What the release-path nodes share to guard their inputs and configuration (issue 20).
 
 * :class:`NodeClock`: the node's own clock for stamp checks, kept current under the wait-set receive loop.
-* :func:`declare_stamp_guard`: the two stamp-limit parameters.
-* :func:`declare_parameter_lock`: ``parameters_locked``, refusing every parameter change at run time.
+* :class:`StampGuardParams` / :func:`stamp_guard`: the two stamp-limit parameters and their guard.
+* :class:`ParameterLockParams` / :func:`lock_parameters`: ``parameters_locked``, refusing every parameter change
+  at run time.
+
+(The parameter groups are mixed into each node's parameter dataclass: :mod:`hdi_detector.nodes.parameters`.)
 
 NodeClock:
 
@@ -14,9 +17,15 @@ itself (the TimeSource's own callback sets the time) before a batch is judged.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 from rclpy.node import Node
 
-from hdi_detector.input_checks import FUTURE, CheckedInput, StampGuard, stamp_descriptions
+from hdi_detector.input_checks import (DEFAULT_MAX_AGE_S, DEFAULT_MAX_FUTURE_S, FUTURE, CheckedInput, StampGuard,
+                                       stamp_descriptions)
+from hdi_detector.nodes.parameters import param
+
+_STAMP_TEXT = stamp_descriptions()
 
 
 class NodeClock:
@@ -63,35 +72,38 @@ class NodeClock:
         return check.reject(reason) if reason else True
 
 
-def declare_stamp_guard(node: Node) -> StampGuard:
-    """Declare ``max_future_stamp_s`` and ``max_stamp_age_s`` (read-only) and return their guard."""
-    from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
+@dataclass(frozen=True)
+class StampGuardParams:
+    """The two stamp limits (read-only) of the nodes that judge input stamps against their own clock."""
 
-    from hdi_detector.input_checks import DEFAULT_MAX_AGE_S, DEFAULT_MAX_FUTURE_S
-    text = stamp_descriptions()
-    values = {}
-    for name, default, hi in (('max_future_stamp_s', DEFAULT_MAX_FUTURE_S, 10.0),
-                              ('max_stamp_age_s', DEFAULT_MAX_AGE_S, 60.0)):
-        values[name] = float(node.declare_parameter(name, default, ParameterDescriptor(
-            type=ParameterType.PARAMETER_DOUBLE, description=text[name], read_only=True,
-            floating_point_range=[FloatingPointRange(from_value=1e-3, to_value=hi)])).value)
-    return StampGuard(values['max_future_stamp_s'], values['max_stamp_age_s'])
+    max_future_stamp_s: float = param(DEFAULT_MAX_FUTURE_S, _STAMP_TEXT['max_future_stamp_s'], (1e-3, 10.0),
+                                      read_only=True)
+    max_stamp_age_s: float = param(DEFAULT_MAX_AGE_S, _STAMP_TEXT['max_stamp_age_s'], (1e-3, 60.0), read_only=True)
+
+
+def stamp_guard(p: StampGuardParams) -> StampGuard:
+    """The guard of the declared stamp limits."""
+    return StampGuard(p.max_future_stamp_s, p.max_stamp_age_s)
 
 
 LOCKED_REASON = 'parameters are locked (parameter parameters_locked is true; restart the node to change them)'
 
 
-def declare_parameter_lock(node: Node) -> bool:
-    """Declare the read-only ``parameters_locked`` (default false) and, when it is true, refuse every later
-    parameter change (``ros2 param set``, another node's SetParameters): on a shared DDS domain anyone can call
-    a node's parameter services (issue 20: confirmation_steps=100000, normalisation_g=1000, beta=5 were all
-    accepted). Call it after the node has declared all its other parameters."""
-    from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
+@dataclass(frozen=True)
+class ParameterLockParams:
+    """``parameters_locked``: see :func:`lock_parameters`."""
 
-    locked = bool(node.declare_parameter('parameters_locked', False, ParameterDescriptor(
-        type=ParameterType.PARAMETER_BOOL, read_only=True,
-        description=('refuse every parameter change at run time (true on the vehicle configs; doc/security.md)')
-    )).value)
+    parameters_locked: bool = param(False, 'refuse every parameter change at run time (true on the vehicle '
+                                    'configs; doc/security.md)', read_only=True)
+
+
+def lock_parameters(node: Node, locked: bool) -> bool:
+    """When ``locked`` (the declared ``parameters_locked``), refuse every later parameter change (``ros2 param
+    set``, another node's SetParameters): on a shared DDS domain anyone can call a node's parameter services
+    (issue 20: confirmation_steps=100000, normalisation_g=1000, beta=5 were all accepted). Call it once the node
+    has declared all its parameters; returns ``locked``."""
+    from rcl_interfaces.msg import SetParametersResult
+
     if locked:
         def refuse(params) -> SetParametersResult:
             # A declaration the node makes itself after this (node_main's 'lockstep') passes through here too;
@@ -101,4 +113,4 @@ def declare_parameter_lock(node: Node) -> bool:
             node.get_logger().warning(f'refused a change of {[p.name for p in params]}: parameters are locked')
             return SetParametersResult(successful=False, reason=LOCKED_REASON)
         node.add_on_set_parameters_callback(refuse)
-    return locked
+    return bool(locked)

@@ -15,30 +15,36 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import rclpy
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.node import Node
 from rclpy.subscription import Subscription
 
 from hdi_detector.nodes.lockstep import take_hook
+from hdi_detector.nodes.parameters import param
 
 SERVICE_PERIOD_S = 0.05        # executor turns for the parameter services
 WAIT_TIMEOUT_NS = 20_000_000   # the loop re-checks shutdown at least this often
 IO_LOOPS = ('waitset', 'executor')
 
 
-def declare_io_loop(node: Node) -> str:
-    """Declare the read-only ``io_loop`` parameter ('waitset', the default, or 'executor') and return it."""
-    value = str(node.declare_parameter('io_loop', 'waitset', ParameterDescriptor(
-        type=ParameterType.PARAMETER_STRING, read_only=True,
-        description=("How stream messages are received: 'waitset' (a wait set on the stream subscriptions, "
-                     "drained per wake-up; the executor serves parameters every 50 ms) or 'executor' "
-                     "(rclpy.spin: one callback per executor turn, several times the CPU per message)"))).value)
-    if value not in IO_LOOPS:
-        raise ValueError(f"io_loop must be 'waitset' or 'executor', got {value!r}")
-    return value
+@dataclass(frozen=True)
+class IoLoopParams:
+    """``io_loop`` (read-only) of the nodes on the sensor-to-detection path; check it with :func:`check_io_loop`."""
+
+    io_loop: str = param('waitset', "How stream messages are received: 'waitset' (a wait set on the stream "
+                         "subscriptions, drained per wake-up; the executor serves parameters every 50 ms) or "
+                         "'executor' (rclpy.spin: one callback per executor turn, several times the CPU per message)",
+                         read_only=True)
+
+
+def check_io_loop(p: IoLoopParams) -> str:
+    """The declared ``io_loop``; ValueError unless it is 'waitset' or 'executor'."""
+    if p.io_loop not in IO_LOOPS:
+        raise ValueError(f"io_loop must be 'waitset' or 'executor', got {p.io_loop!r}")
+    return p.io_loop
 
 
 def take(sub: Subscription) -> Any | None:

@@ -1,4 +1,4 @@
-"""sim_node's lock-step mode (see hdi_detector.nodes.lockstep for the protocol, sim_node for the parameters).
+"""sim_node's lock-step mode (see hdi_detector.nodes.lockstep for the protocol, nodes.sim_params for the parameters).
 
 A mixin of :class:`hdi_detector.nodes.sim_node.SimNode`: the batch stepping, the barrier's inputs (acks,
 resume, the counted inputs of sim_node), pauses, the loud failure when a batch is not consumed in time.
@@ -6,51 +6,27 @@ resume, the counted inputs of sim_node), pauses, the loud failure when a batch i
 from __future__ import annotations
 
 import time
-from typing import Any
 
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
 from std_msgs.msg import Float64
 
 from hdi_detector.nodes import lockstep
+from hdi_detector.nodes.sim_params import SimNodeParams
 
 EXIT_LOCKSTEP_TIMEOUT = 3
 LOCKSTEP_GRAPH_CHECK_S = 0.1   # wall period of the "has a participant left?" check while a batch waits
 LOCKSTEP_MAX_BATCHES_PER_CALL = 20
 
 
-def _descriptor(description: str, kind: int, **ranges: Any) -> ParameterDescriptor:
-    return ParameterDescriptor(description=description, type=kind, read_only=True, **ranges)
-
-
 class LockstepStepping:
     """Lock-step stepping for sim_node (expects the SimNode attributes: sim, rtf, stop_at_end, _wait_for, ...)."""
 
-    def _declare_lockstep(self) -> None:
-        """Declare the lock-step parameters."""
-        self.lockstep = bool(self.declare_parameter('lockstep', False, _descriptor(
-            'Lock-step: advance sim time one lockstep_step_s batch at a time, each once the lock-step participants '
-            '(onboard nodes with lockstep:=true) have consumed the previous one; real_time_factor is then the fastest '
-            'pace. false: real time, paced by the wall clock.', ParameterType.PARAMETER_BOOL)).value)
-        self.lockstep_step_s = float(self.declare_parameter('lockstep_step_s', 0.01, _descriptor(
-            'Sim time per lock-step batch [s]: the feature step (100 Hz), so each batch ends on the IMU sample that '
-            'closes a feature step and the detection of that step is back before the next.',
-            ParameterType.PARAMETER_DOUBLE,
-            floating_point_range=[FloatingPointRange(from_value=0.0005, to_value=1.0, step=0.0)])).value)
-        self.lockstep_timeout_s = float(self.declare_parameter('lockstep_timeout_s', 20.0, _descriptor(
-            'Wall time a batch (or a pause, or the start) may wait for the participants before the node ends with '
-            'exit status 3, naming what is missing [s].', ParameterType.PARAMETER_DOUBLE,
-            floating_point_range=[FloatingPointRange(from_value=0.1, to_value=3600.0, step=0.0)])).value)
-        self._ls_expected = [n.strip() for n in self.declare_parameter('lockstep_participants', [''], _descriptor(
-            "Fully qualified names of the nodes (e.g. '/estimator_node') whose first ack sim time waits for "
-            'before it starts; empty = start without waiting.', ParameterType.PARAMETER_STRING_ARRAY)).value
-            if n.strip()]
-        self.lockstep_pause_timeout_s = float(self.declare_parameter('lockstep_pause_timeout_s', 300.0, _descriptor(
-            f'Wall time a pause may wait for {lockstep.RESUME_TOPIC} before the node ends with exit status 3 [s] (the '
-            'harness may restart a node there).', ParameterType.PARAMETER_DOUBLE,
-            floating_point_range=[FloatingPointRange(from_value=0.1, to_value=3600.0, step=0.0)])).value)
-        self._pause_at_s = sorted(float(t) for t in self.declare_parameter('pause_at_s', [-1.0], _descriptor(
-            f'Lock-step: hold sim time at these instants [s] until {lockstep.RESUME_TOPIC} carries a time at or '
-            'after them; negative entries are ignored.', ParameterType.PARAMETER_DOUBLE_ARRAY)).value if t >= 0.0)
+    def _lockstep_from(self, p: SimNodeParams) -> None:
+        """The lock-step parameters (declared by sim_node with the others)."""
+        self.lockstep, self.lockstep_step_s = p.lockstep, p.lockstep_step_s
+        self.lockstep_timeout_s = p.lockstep_timeout_s
+        self._ls_expected = [n.strip() for n in p.lockstep_participants if n.strip()]
+        self.lockstep_pause_timeout_s = p.lockstep_pause_timeout_s
+        self._pause_at_s = sorted(t for t in p.pause_at_s if t >= 0.0)
 
     def _init_lockstep(self, inputs: list) -> None:
         """Barrier and lock-step state; ``inputs``: sim_node's subscriptions the participants publish to."""

@@ -19,13 +19,10 @@ Also publishes control/override_applied (ControllerOverride, reliable depth 50):
     applied, stamped with the sim time from which it is in force (the identification's input record).
     gripper/state (hdi_detector_msgs/GripperState)  drop the payload when is_open goes true; hang a new one on
                               when, after a release, the gripper reports closed and carrying again (reload)
-Parameters
-    scenario (string: shipped name or YAML path, default 'hover'), platform (string: '' = the scenario's,
-    else a profile name or YAML path), seed (int), real_time_factor (float, 1.0), clock_period_s (float),
-    stop_at_end (bool: shut down when the scenario's duration is reached; else keep flying, hovering),
-    motor_rate_hz (float, 1000.0: motor_commands rate), imu_outage_s / mocap_outage_s (double[2]: [start, end] sim-time window in which that stream is not
-    published, fault injection for tests; [0, 0] = none), kp_z / kd_z (float, settable at run time: the
-    altitude PD gains flown; default the profile's).
+Parameters (hdi_detector.nodes.sim_params: each with its description and range; ``--help`` lists them)
+    scenario, platform, seed, real_time_factor, stop_at_end, motor_rate_hz, imu_outage_s / mocap_outage_s
+    (fault injection: [start, end] sim-time windows), kp_z / kd_z (settable at run time: the altitude PD gains
+    flown; default the profile's), and the pacing, start and lock-step parameters below.
 
 Real-time mode (default; the demo, latency benchmarks): physics is stepped on a steady wall-clock timer (this
 node *is* the clock, so it cannot use sim time): each tick runs the steps that bring sim time to
@@ -55,7 +52,7 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
@@ -66,7 +63,9 @@ from std_msgs.msg import Bool
 from hdi_detector.frames import MAP_FRAME as WORLD_FRAME
 from hdi_detector.interactions import Interaction
 from hdi_detector.nodes.node_main import run_node
+from hdi_detector.nodes.parameters import declare_parameters
 from hdi_detector.nodes.sim_lockstep import LockstepStepping
+from hdi_detector.nodes.sim_params import SimGainParams, SimNodeParams, outage_window, subscriber_counts
 from hdi_detector.sim.config import ConfigError
 from hdi_detector.sim.scenario import load_scenario
 from hdi_detector.sim.simulator import Simulator
@@ -81,10 +80,6 @@ LOG_THROTTLE_S = 2.0
 CLOCK_EVERY_STEPS = 10  # /clock at least every 10 physics steps (10 ms of sim time) within a tick
 
 
-def _descriptor(description: str, kind: int, read_only: bool = True, **ranges: Any) -> ParameterDescriptor:
-    return ParameterDescriptor(description=description, type=kind, read_only=read_only, **ranges)
-
-
 def _stamp(msg_stamp: Time, t_s: float) -> None:
     ns = int(round(t_s * 1e9))
     msg_stamp.sec, msg_stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
@@ -95,73 +90,29 @@ class SimNode(LockstepStepping, Node):
     published."""
 
     is_lockstep_clock = True   # node_main's lock-step participant: count publications, send no acks
+    parameter_types = (SimNodeParams, SimGainParams)
 
     def __init__(self, **kwargs: Any) -> None:
         """Declare parameters and build the simulator; raises ConfigError/ValueError on a bad scenario/platform."""
         super().__init__(NODE_NAME, **kwargs)
-        scenario = self.declare_parameter('scenario', 'hover', _descriptor(
-            'Scenario: a shipped name (hover, pull, twist, wind, payload_handover, mixed) or a YAML/JSON path.',
-            ParameterType.PARAMETER_STRING)).value
-        platform = self.declare_parameter('platform', '', _descriptor(
-            "Platform profile name (qdrone, qdrone_payload) or YAML path; '' = the scenario's platform.",
-            ParameterType.PARAMETER_STRING)).value
-        seed = self.declare_parameter('seed', 0, _descriptor(
-            'Seed of the numpy Generator behind every random draw (noise, gusts, dropouts).',
-            ParameterType.PARAMETER_INTEGER,
-            integer_range=[IntegerRange(from_value=0, to_value=2 ** 31 - 1, step=1)])).value
-        self.rtf = float(self.declare_parameter('real_time_factor', 1.0, _descriptor(
-            'Sim seconds per wall second (1.0 = real time; larger for tests with consumers on use_sim_time).',
-            ParameterType.PARAMETER_DOUBLE,
-            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=100.0, step=0.0)])).value)
-        self.clock_period_s = float(self.declare_parameter('clock_period_s', 0.002, _descriptor(
-            'Wall period of the stepping timer and of /clock [s].', ParameterType.PARAMETER_DOUBLE,
-            floating_point_range=[FloatingPointRange(from_value=0.0005, to_value=0.1, step=0.0)])).value)
-        self.max_lag_s = float(self.declare_parameter('max_lag_s', 1.0, _descriptor(
-            'Wall-time backlog after which pending steps are dropped rather than caught up [s].',
-            ParameterType.PARAMETER_DOUBLE,
-            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=10.0, step=0.0)])).value)
-        self.stop_at_end = bool(self.declare_parameter('stop_at_end', False, _descriptor(
-            "Shut the node down when the scenario's duration is reached (else keep flying).",
-            ParameterType.PARAMETER_BOOL)).value)
-
-        self._wait_for = self._subscriber_counts(list(self.declare_parameter('wait_for_subscribers', [''], _descriptor(
-            "Hold sim time at 0 until these published topics have matched subscribers: 'topic' (at least one) or "
-            "'topic:N' (at least N); empty = start at once. Without it the first second of a flight on a loaded "
-            "machine reaches nobody (DDS endpoint discovery).", ParameterType.PARAMETER_STRING_ARRAY)).value))
-        self.wait_settle_s = float(self.declare_parameter('wait_settle_s', 0.5, _descriptor(
-            'Hold this much longer once wait_for_subscribers have matched [s wall]: the publisher side matches first, '
-            'the subscriber side accepts samples only once it has matched the publisher too.',
-            ParameterType.PARAMETER_DOUBLE,
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=10.0, step=0.0)])).value)
-        self.wait_timeout_s = float(self.declare_parameter('wait_timeout_s', 30.0, _descriptor(
-            'Start anyway (with a warning) after waiting this long for wait_for_subscribers [s wall].',
-            ParameterType.PARAMETER_DOUBLE,
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=600.0, step=0.0)])).value)
-
-        # Fault injection for tests and demos: sensor streams that stop for a while (sim time [start, end] s).
-        self.imu_outage_s = self._outage('imu_outage_s', 'IMU stream stops (not published) in this sim-time window')
-        self.mocap_outage_s = self._outage('mocap_outage_s', 'mocap stream stops in this sim-time window')
-
-        motor_rate_hz = float(self.declare_parameter('motor_rate_hz', 1000.0, _descriptor(
-            'Rate motor_commands is published at [Hz] (the commands are computed at the physics rate); a flight '
-            "controller's actuator stream is often 250 Hz, and fewer messages leave the onboard nodes more CPU",
-            ParameterType.PARAMETER_DOUBLE,
-            floating_point_range=[FloatingPointRange(from_value=1.0, to_value=20000.0, step=0.0)])).value)
-        self._motor_period_ns = int(round(1e9 / motor_rate_hz))
+        params = declare_parameters(self, SimNodeParams)
+        self.rtf, self.clock_period_s, self.max_lag_s = params.real_time_factor, params.clock_period_s, params.max_lag_s
+        self.stop_at_end, self.wait_settle_s = params.stop_at_end, params.wait_settle_s
+        self.wait_timeout_s = params.wait_timeout_s
+        self._wait_for = subscriber_counts(params.wait_for_subscribers)
+        self.imu_outage_s = outage_window('imu_outage_s', params.imu_outage_s)
+        self.mocap_outage_s = outage_window('mocap_outage_s', params.mocap_outage_s)
+        self._motor_period_ns = int(round(1e9 / params.motor_rate_hz))
         self._motor_k = -1
+        self._lockstep_from(params)
+        self._bag_path = params.bag
 
-        self._declare_lockstep()
-        self._bag_path = str(self.declare_parameter('bag', '', _descriptor(
-            "Write every message this node publishes (CDR, as sent) into this new bag, log time = sim time of "
-            "publication: the flight's ground truth and sensor streams, lossless whatever the load ('' = none).",
-            ParameterType.PARAMETER_STRING)).value)
-
-        sc = load_scenario(str(scenario))
-        self.sim = Simulator(str(platform) or None, sc, np.random.default_rng(int(seed)), record=False)
+        sc = load_scenario(params.scenario)
+        self.sim = Simulator(params.platform or None, sc, np.random.default_rng(params.seed), record=False)
         self.get_logger().info(
             f'scenario {sc.name!r} ({sc.duration_s:g} s, {len(sc.events)} events), platform '
             f'{self.sim.platform.name!r} (mass {self.sim.mass_kg:.3f} kg), physics {sc.physics_rate_hz:g} Hz, '
-            f'real_time_factor {self.rtf:g}, seed {seed}')
+            f'real_time_factor {self.rtf:g}, seed {params.seed}')
 
         sensor = qos_profile_sensor_data
         self._pub_clock = self.create_publisher(ClockMsg, '/clock', 10)
@@ -181,14 +132,8 @@ class SimNode(LockstepStepping, Node):
         self._vrelay = VehicleRelay()
         self._vrelay_sp_z: float | None = None
         inputs.append(self.create_subscription(GripperState, 'gripper/state', self._on_gripper, 10))
-        # The altitude PD gains the vehicle flies, settable at run time (sysid_node hands the MRFT-tuned ones
-        # over with vehicle_gains 'sim'); reading them tells what is flown.
-        kp0, kd0 = self.sim.z_gains[:2]
-        for name, value in (('kp_z', kp0), ('kd_z', kd0)):
-            self.declare_parameter(name, value, _descriptor(
-                f'altitude PD gain {name} flown now [z command units per m{"" if name == "kp_z" else "/s"}]; '
-                "default the platform profile's", ParameterType.PARAMETER_DOUBLE, read_only=False,
-                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1000.0, step=0.0)]))
+        kp0, kd0 = self.sim.z_gains[:2]   # settable at run time: sysid_node hands the MRFT-tuned ones over
+        declare_parameters(self, SimGainParams, defaults={'kp_z': kp0, 'kd_z': kd0})
         self.add_on_set_parameters_callback(self._on_set_z_gains)
         self._init_lockstep(inputs)
 
@@ -320,18 +265,6 @@ class SimNode(LockstepStepping, Node):
         self._was_open = is_open
 
     # ----------------------------------------------------------------- stepping
-    @staticmethod
-    def _subscriber_counts(entries: list[str]) -> dict[str, int]:
-        counts: dict[str, int] = {}
-        for entry in (e.strip() for e in entries):
-            if not entry:
-                continue
-            topic, sep, n = entry.partition(':')
-            if sep and not (n.isdigit() and int(n) >= 1):
-                raise ValueError(f"wait_for_subscribers entry {entry!r} is not 'topic' or 'topic:N' with N >= 1")
-            counts[topic.strip('/')] = int(n) if sep else 1
-        return counts
-
     def _wait_publishers(self) -> dict[str, Any]:
         """The publishers of wait_for_subscribers; ValueError on a topic the simulator does not publish."""
         pubs = {'imu/data_raw': self._pub_imu, 'mocap/pose': self._pub_mocap, 'motor_commands': self._pub_motors,
@@ -469,14 +402,6 @@ class SimNode(LockstepStepping, Node):
     def _publish_clock(self) -> None:
         self._clock_msg.clock.sec, self._clock_msg.clock.nanosec = divmod(int(round(self.sim.t_s * 1e9)), 1_000_000_000)
         self._pub_clock.publish(self._clock_msg)
-
-    def _outage(self, name: str, description: str) -> tuple[float, float] | None:
-        """Declare a [start_s, end_s] outage parameter; None when empty."""
-        value = list(self.declare_parameter(name, [0.0, 0.0], _descriptor(
-            f'{description}; [0.0, 0.0] = none', ParameterType.PARAMETER_DOUBLE_ARRAY)).value)
-        if len(value) != 2 or not value[0] <= value[1]:
-            raise ValueError(f'parameter {name} must be [start_s, end_s] with start <= end, got {value}')
-        return (float(value[0]), float(value[1])) if value[1] > value[0] else None
 
     @staticmethod
     def _in(window: tuple[float, float] | None, t_s: float) -> bool:

@@ -22,7 +22,7 @@ Topics
     control/override_applied (hdi_detector_msgs/ControllerOverride, subscribed reliable depth 50): the
         vehicle's report of the output it applied and from when: the identification's input record
     sysid/result (hdi_detector_msgs/SystemIdentification, published reliable depth 10, transient local)
-Parameters (all with descriptors and ranges)
+Parameters (hdi_detector.nodes.sysid_params.SysidNodeParams: each with its description and range)
     h (relay amplitude, z command units), beta, beta2 and h2_ratio (the second experiment, the run's second
     half; h2_ratio 0 = none), noise_band_m, min_switch_interval_s, max_duration_s,
     max_excursion_m, measurement_timeout_s, hover_max_speed_mps, hover_max_z_error_m, hover_max_age_s, measurement,
@@ -56,7 +56,6 @@ import numpy as np  # noqa: E402
 from rclpy.exceptions import ParameterException  # noqa: E402
 from geometry_msgs.msg import PoseStamped  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
@@ -68,7 +67,9 @@ from hdi_detector.stamps import ros_time  # noqa: E402 - not bag_io: it loads th
 from hdi_detector.nodes.node_main import run_node  # noqa: E402
 from hdi_detector.sysid.dnn_mrft import DEFAULT_MODEL, DnnMrftModel  # noqa: E402
 from hdi_detector.nodes.param_setter import GainHandover, ParamSetter  # noqa: E402
-from hdi_detector.nodes.node_guard import declare_parameter_lock  # noqa: E402
+from hdi_detector.nodes.node_guard import lock_parameters  # noqa: E402
+from hdi_detector.nodes.parameters import config_from, declare_parameters  # noqa: E402
+from hdi_detector.nodes.sysid_params import SysidNodeParams  # noqa: E402
 from hdi_detector.sysid.hover_level import HoverMotorLevel  # noqa: E402
 from hdi_detector.sysid.identify import IdentificationResult  # noqa: E402
 from hdi_detector.sysid.mrft import MrftConfig  # noqa: E402
@@ -95,15 +96,6 @@ def _stamp_s(header) -> float:
     return header.stamp.sec + 1e-9 * header.stamp.nanosec
 
 
-def _float_desc(description: str, lo: float, hi: float) -> ParameterDescriptor:
-    return ParameterDescriptor(description=description, type=ParameterType.PARAMETER_DOUBLE,
-                               floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi, step=0.0)])
-
-
-def _str_desc(description: str) -> ParameterDescriptor:
-    return ParameterDescriptor(description=description, type=ParameterType.PARAMETER_STRING)
-
-
 def trained_platform_from_artifact(path: str) -> tuple[PlatformParams | None, float, str]:
     """(P_T, hover motor level, normalisation) from the detector artifact's platform_params (keys k_eq, kp,
     kd, t_s or t1_s, optional mass_kg and hover_motor) and normalisation; (None, nan, 'eq23') where absent."""
@@ -122,93 +114,37 @@ def trained_platform_from_artifact(path: str) -> tuple[PlatformParams | None, fl
 class SysidNode(Node):
     """Thin wrapper around :class:`SysidSession`."""
 
+    parameter_types = (SysidNodeParams,)
+
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        dp = self.declare_parameter
-        h = dp('h', 5.0, _float_desc('MRFT relay amplitude h [z command units, added to the hover feed-forward]',
-                                     1e-3, 100.0)).value
-        beta = dp('beta', -0.5, _float_desc('MRFT beta (phase of the oscillation: arg G = -pi + asin(beta)); '
-                                            'the shipped DNN-MRFT model is trained at -0.5', -0.95, 0.95)).value
-        band = dp('noise_band_m', 0.0015, _float_desc('noise band of the relay [m]: 3-5 sigma of the z noise',
-                                                      0.0, 0.1)).value
-        msi = dp('min_switch_interval_s', 0.05, _float_desc('minimum time between relay switches [s]',
-                                                            0.0, 1.0)).value
-        beta2 = dp('beta2', -0.8, _float_desc('beta of the second experiment (the run\'s second half: a higher '
-                                              'frequency, where T_prop and tau separate)', -0.95, 0.95)).value
-        h2_ratio = dp('h2_ratio', 1.4, _float_desc(
-            'relay amplitude of the second experiment / h (an oscillation about 3/4 of the first one; at 2 h the '
-            "simulator's thrust nonlinearity biased the fit); 0 = one experiment over the whole run",
-            0.0, 10.0)).value
-        self._on_vehicle = dp('relay_on_vehicle', True, ParameterDescriptor(
-            description='run the MRFT relay on the vehicle (ControllerOverride MODE_MRFT, transport delay out '
-                        'of the loop); false: run it here and send each command (MODE_COMMAND)',
-            type=ParameterType.PARAMETER_BOOL)).value
-        limits = SessionLimits(
-            max_duration_s=dp('max_duration_s', 10.0, _float_desc('relay run duration [s]', 1.0, 60.0)).value,
-            max_excursion_m=dp('max_excursion_m', 0.25, _float_desc('|z error| that aborts the run [m]',
-                                                                     0.01, 2.0)).value,
-            measurement_timeout_s=dp('measurement_timeout_s', 0.0, _float_desc(
-                'a gap in the z measurement longer than this aborts [s]; 0 = 1.5 s with the relay on the vehicle '
-                '(whose own guards bound the run: max_excursion_m, 1 s without a request; a loaded onboard '
-                'computer stalls for up to a second) and 0.25 s with the relay here', 0.0, 5.0)).value
-            or (1.5 if self._on_vehicle else 0.25),
-            hover_max_speed_mps=dp('hover_max_speed_mps', 0.2, _float_desc(
-                'start condition: speed below this [m/s]', 0.001, 5.0)).value,
-            hover_max_z_error_m=dp('hover_max_z_error_m', 0.1, _float_desc(
-                'start condition: |z setpoint - z| below this [m]', 0.001, 5.0)).value,
-            hover_max_age_s=dp('hover_max_age_s', 0.5, _float_desc(
-                'start condition: the last odom is at most this old on the node clock [s] (a loaded onboard '
-                'computer runs the estimator a few hundred ms behind)', 0.001, 5.0)).value)
-        self._measurement = dp('measurement', 'mocap', _str_desc(
-            "z measurement for the relay: 'mocap' (mocap/pose) or 'odom'")).value
+        p = declare_parameters(self, SysidNodeParams)
+        self._on_vehicle, self._measurement, self._dnn_path = p.relay_on_vehicle, p.measurement, p.dnn_model_path
+        limits = config_from(SessionLimits, p)
         if self._measurement not in ('mocap', 'odom'):
             raise ValueError(f"measurement must be 'mocap' or 'odom', got {self._measurement!r}")
-        self._dnn_path = dp('dnn_model_path', '', _str_desc(
-            "DNN-MRFT model: .npz (numpy, no torch; '' = the shipped one); a .pt is read from the .npz beside it")).value
-        det_path = dp('detector_model_path', '', _str_desc(
-            "detector artifact (.npz, .json side-car or a .pt with either beside it) whose platform_params give P_T; "
-            "'' = the shipped default")).value
-        trained = [dp(n, 0.0, _float_desc(f'P_T {n[8:]} (> 0 overrides the artifact)', 0.0, 1e6)).value
-                   for n in ('trained_k_eq', 'trained_kp', 'trained_kd', 'trained_t_s', 'trained_mass_kg')]
-        self._platform_gains = [dp(n, 0.0, _float_desc(
-            f'{n[9:]} this vehicle flies when the tuned gains are not handed over (0 = unknown)', 0.0, 1e6)).value
-            for n in ('platform_kp', 'platform_kd')]
-        self._platform_mass = dp('platform_mass_kg', 0.0, _float_desc(
-            "this vehicle's flying mass [kg] (the 'force' normalisation needs it; 0 = unknown)", 0.0, 1e3)).value
-        vehicle_gains = dp('vehicle_gains', 'none', _str_desc(
-            "hand the MRFT-tuned altitude gains to the vehicle: 'none', 'sim' (sim_node's kp_z / kd_z), "
-            "'px4' / 'ardupilot' (refused: the equivalent parameters are logged)")).value
-        vehicle_node = dp('vehicle_node', '/sim_node', _str_desc(
-            "node whose kp_z / kd_z parameters are set with vehicle_gains 'sim'")).value
-        normalisation = dp('normalisation', '', _str_desc(
-            "normalisation computed after identification: '' = the artifact's; z error 'none', 'eq23' (the "
-            "paper's G) or 'force' (force-equivalent), optionally '+hover' (motor_scale on the feature node)")).value
-        if normalisation not in ('', *MODEL_NORMALISATIONS):
-            raise ValueError(f"normalisation must be '' or one of {MODEL_NORMALISATIONS}, got {normalisation!r}")
-        self._set_g = dp('set_feature_g', True, ParameterDescriptor(
-            description='set normalisation_g on the feature node after a successful run',
-            type=ParameterType.PARAMETER_BOOL)).value
-        feature_node = dp('feature_node', '/feature_node', _str_desc('feature node whose normalisation_g is set')).value
-        hover_ref = dp('trained_hover_motor', 0.0, _float_desc(
-            "hover motor command of the trained platform (0 = the artifact's platform_params['hover_motor'])",
-            0.0, 1.0)).value
-
-        art_params, art_hover, art_norm = trained_platform_from_artifact(det_path)
-        self._normalisation = normalisation or art_norm
+        if p.normalisation not in ('', *MODEL_NORMALISATIONS):
+            raise ValueError(f"normalisation must be '' or one of {MODEL_NORMALISATIONS}, got {p.normalisation!r}")
+        trained = [p.trained_k_eq, p.trained_kp, p.trained_kd, p.trained_t_s, p.trained_mass_kg]
+        self._platform_gains = [p.platform_kp, p.platform_kd]
+        self._platform_mass, self._set_g = p.platform_mass_kg, p.set_feature_g
+        art_params, art_hover, art_norm = trained_platform_from_artifact(p.detector_model_path)
+        self._normalisation = p.normalisation or art_norm
         if all(v > 0 for v in trained[:4]):
             self._trained = PlatformParams(*trained[:4], mass_kg=trained[4] if trained[4] > 0 else math.nan)
         else:
             self._trained = art_params
-        self._hover_ref = hover_ref if hover_ref > 0 else art_hover
+        self._hover_ref = p.trained_hover_motor if p.trained_hover_motor > 0 else art_hover
         self._hover = HoverMotorLevel(1.0)
         self._hover_at_start = math.nan
         if self._trained is None:
             self.get_logger().warn('no trained platform parameters (artifact platform_params or trained_*): '
                                    'G will not be computed')
-        second = (MrftConfig(h=h * h2_ratio, beta=beta2, noise_band=band, min_switch_interval_s=msi)
-                  if h2_ratio > 0 else None)
-        self._session = SysidSession(MrftConfig(h=h, beta=beta, noise_band=band, min_switch_interval_s=msi), limits,
-                                     relay_on_vehicle=self._on_vehicle, second_config=second)
+        band, msi = p.noise_band_m, p.min_switch_interval_s
+        second = (MrftConfig(h=p.h * p.h2_ratio, beta=p.beta2, noise_band=band, min_switch_interval_s=msi)
+                  if p.h2_ratio > 0 else None)
+        self._session = SysidSession(MrftConfig(h=p.h, beta=p.beta, noise_band=band, min_switch_interval_s=msi),
+                                     limits, relay_on_vehicle=self._on_vehicle, second_config=second)
         self._lock = threading.Lock()
         # Loaded here, in numpy (no torch): a missing or corrupt model stops the node at start (exit 2, the file
         # named) instead of failing the first identification after a flight.
@@ -229,10 +165,10 @@ class SysidNode(Node):
         self.create_subscription(ControllerOverride, 'control/override_applied', self._on_applied,
                                  QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
         self.create_service(Trigger, 'sysid/start', self._on_start)
-        self._feature = ParamSetter(self, feature_node, GAINS_TIMEOUT_S)
+        self._feature = ParamSetter(self, p.feature_node, GAINS_TIMEOUT_S)
         self._g_sent: dict[str, float] = {}
-        self._handover = GainHandover(self, vehicle_gains, vehicle_node, tuple(self._platform_gains), GAINS_TIMEOUT_S,
-                                      self._publish_result)
+        self._handover = GainHandover(self, p.vehicle_gains, p.vehicle_node, tuple(self._platform_gains),
+                                      GAINS_TIMEOUT_S, self._publish_result)
         self.create_timer(0.02, self._on_timer)
         self.results_published = 0
         self._last_request_stamp_s = -math.inf
@@ -243,13 +179,10 @@ class SysidNode(Node):
             RateCheck('mocap/pose', lambda: self.received['mocap'], stale_s=1.0)],
             extra=lambda: {'measurement': self._measurement, 'phase': self._session.phase.name.lower(),
                            'results_published': self.results_published})
-        self.get_logger().info(f'sysid ready: h {h:g}, beta {beta:g}, {limits.max_duration_s:g} s, '
+        self.get_logger().info(f'sysid ready: h {p.h:g}, beta {p.beta:g}, {limits.max_duration_s:g} s, '
                                f'excursion {limits.max_excursion_m:g} m, z from {self._measurement}')
-        # Issue 20: anyone on the domain could start an identification (the vehicle oscillates) or retune it.
-        self._services_locked = bool(self.declare_parameter('services_locked', False, ParameterDescriptor(
-            read_only=True, description='refuse sysid/start (true on the vehicle configs: an identification '
-            'flight is a maintenance operation, started with it false)')).value)
-        declare_parameter_lock(self)
+        self._services_locked = p.services_locked
+        lock_parameters(self, p.parameters_locked)
 
     @property
     def session(self) -> SysidSession:

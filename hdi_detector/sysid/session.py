@@ -42,27 +42,34 @@ class Phase(Enum):
     ABORTED = 'aborted'
 
 
+# A gap in the z measurement that aborts a run, by where the relay runs (SessionLimits.measurement_timeout_s 0):
+# on the vehicle its own guards bound the run (max_excursion_m, 1 s without a request) and a loaded onboard
+# computer stalls for up to a second; with the relay here the loop is open during the gap.
+MEASUREMENT_TIMEOUT_S = {True: 1.5, False: 0.25}
+
+
 @dataclass(frozen=True)
 class SessionLimits:
-    """Safety bounds and the hover condition.
+    """Safety bounds and the hover condition (sysid_node's parameters of the same names default to these).
 
     max_duration_s: relay time (the run then ends and is identified); max_excursion_m: |z error| that
-    aborts; measurement_timeout_s: a gap in the z measurement that aborts; hover_*: the start condition
-    (measured speed, z error and age of the last state estimate).
+    aborts; measurement_timeout_s: a gap in the z measurement that aborts (0 = MEASUREMENT_TIMEOUT_S, by
+    where the relay runs); hover_*: the start condition (measured speed, z error and age of the last state
+    estimate: a loaded onboard computer runs the estimator a few hundred ms behind).
     """
 
     max_duration_s: float = 10.0
     max_excursion_m: float = 0.25
-    measurement_timeout_s: float = 0.5
+    measurement_timeout_s: float = 0.0
     hover_max_speed_mps: float = 0.2
     hover_max_z_error_m: float = 0.1
-    hover_max_age_s: float = 0.2
+    hover_max_age_s: float = 0.5
 
     def __post_init__(self) -> None:
         for name in ('max_duration_s', 'max_excursion_m', 'measurement_timeout_s', 'hover_max_speed_mps',
                      'hover_max_z_error_m', 'hover_max_age_s'):
             v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
+            if not (math.isfinite(v) and (v > 0 or (v == 0 and name == 'measurement_timeout_s'))):
                 raise ValueError(f'{name} must be finite and > 0, got {v}')
 
 
@@ -115,6 +122,12 @@ class SysidSession:
         if not (math.isfinite(z_error_m) and abs(z_error_m) <= limits.hover_max_z_error_m):
             return False, f'not hovering: z error {z_error_m:.3f} m (max {limits.hover_max_z_error_m})'
         return True, 'hovering'
+
+    @property
+    def measurement_timeout_s(self) -> float:
+        """The gap in the z measurement that aborts a run: the limit, or where it is 0 the one for where the
+        relay runs."""
+        return self.limits.measurement_timeout_s or MEASUREMENT_TIMEOUT_S[self.relay_on_vehicle]
 
     @property
     def running(self) -> bool:
@@ -235,13 +248,14 @@ class SysidSession:
         """Timer check: measurement timeout aborts; None while nothing changes."""
         if not self.running:
             return None
-        if now_s - self._last_meas_s > self.limits.measurement_timeout_s:
+        timeout_s = self.measurement_timeout_s
+        if now_s - self._last_meas_s > timeout_s:
             # Only on the second tick in a row: after the node itself stalls (a loaded computer), the executor
             # may run this timer before the measurements queued meanwhile; they arrive before the next tick.
             self._timeout_strikes += 1
             if self._timeout_strikes >= 2:
                 return self.abort(f'no z measurement for {now_s - self._last_meas_s:.3f} s '
-                                  f'(max {self.limits.measurement_timeout_s} s)')
+                                  f'(max {timeout_s} s)')
             return None
         self._timeout_strikes = 0
         if now_s - self._t0 > self.limits.max_duration_s + 1.0:

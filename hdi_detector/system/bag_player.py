@@ -15,15 +15,16 @@ from __future__ import annotations
 
 import sys
 import time
+from dataclasses import dataclass
 
 import rclpy
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
 from hdi_detector.bag_io import BagError, bag_topics
 from hdi_detector.nodes import lockstep as ls
+from hdi_detector.nodes.parameters import declare_parameters, param
 from hdi_detector.system.playback import Pacer, header_stamp_ns, iter_bag, lockstep_batches, message_class
 from hdi_detector.system.topics import BEST_EFFORT_TOPICS
 
@@ -34,41 +35,38 @@ class LockstepTimeout(RuntimeError):
     """A lock-step batch was not consumed in time."""
 
 
+@dataclass(frozen=True)
+class BagPlayerParams:
+    """bag_player's parameters."""
+
+    bag: str = param('', 'path of the rosbag2 bag folder')
+    rate: float = param(1.0, 'playback speed relative to real time', (0.01, 1000.0))
+    topics: tuple[str, ...] = param(('',), 'topics to play; empty = all')
+    publish_clock: bool = param(True, 'publish /clock from bag time')
+    start_delay_s: float = param(1.0, 'wait before the first message, so subscribers are discovered', (0.0, 60.0))
+    wait_for_subscribers: tuple[str, ...] = param(('',), 'topics that must have a subscriber before playback starts '
+                                                  '(empty: do not wait)')
+    wait_timeout_s: float = param(30.0, 'give up waiting for subscribers after this long [s]', (0.0, 600.0))
+    lockstep: bool = param(False, 'play one lockstep_step_s of messages at a time, in the offline merge order, each '
+                           'once the nodes with lockstep:=true have consumed the last (see the module docstring)')
+    lockstep_step_s: float = param(0.01, 'bag time per lock-step batch [s] (the feature step)', (0.0005, 1.0))
+    lockstep_timeout_s: float = param(20.0, 'wall time a batch may wait for the participants before playback fails '
+                                      '(exit status 3) [s]', (0.1, 3600.0))
+    lockstep_participants: tuple[str, ...] = param(('',), "nodes (e.g. '/estimator_node') whose first ack playback "
+                                                   'waits for')
+
+
 class BagPlayer(Node):
     """Node that owns one publisher per replayed topic, plus /clock."""
 
-    def __init__(self) -> None:
-        super().__init__('bag_player')
-        self.declare_parameter('bag', '', ParameterDescriptor(description='path of the rosbag2 bag folder'))
-        self.declare_parameter('rate', 1.0, ParameterDescriptor(
-            description='playback speed relative to real time',
-            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=1000.0)]))
-        self.declare_parameter('topics', [''], ParameterDescriptor(description='topics to play; empty = all'))
-        self.declare_parameter('publish_clock', True, ParameterDescriptor(description='publish /clock from bag time'))
-        self.declare_parameter('start_delay_s', 1.0, ParameterDescriptor(
-            description='wait before the first message, so subscribers are discovered',
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=60.0)]))
-        self.declare_parameter('wait_for_subscribers', [''], ParameterDescriptor(
-            description='topics that must have a subscriber before playback starts (empty: do not wait)'))
-        self.declare_parameter('wait_timeout_s', 30.0, ParameterDescriptor(
-            description='give up waiting for subscribers after this long [s]',
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=600.0)]))
-        self.declare_parameter('lockstep', False, ParameterDescriptor(
-            description='play one lockstep_step_s of messages at a time, in the offline merge order, each once the '
-                        'nodes with lockstep:=true have consumed the last (see the module docstring)'))
-        self.declare_parameter('lockstep_step_s', 0.01, ParameterDescriptor(
-            description='bag time per lock-step batch [s] (the feature step)',
-            floating_point_range=[FloatingPointRange(from_value=0.0005, to_value=1.0)]))
-        self.declare_parameter('lockstep_timeout_s', 20.0, ParameterDescriptor(
-            description='wall time a batch may wait for the participants before playback fails (exit status 3) [s]',
-            floating_point_range=[FloatingPointRange(from_value=0.1, to_value=3600.0)]))
-        self.declare_parameter('lockstep_participants', [''], ParameterDescriptor(
-            description="nodes (e.g. '/estimator_node') whose first ack playback waits for"))
-        self.bag = self.get_parameter('bag').value
-        self.rate = float(self.get_parameter('rate').value)
-        self.topics = [t for t in self.get_parameter('topics').value if t]
-        self.publish_clock = bool(self.get_parameter('publish_clock').value)
-        self.start_delay_s = float(self.get_parameter('start_delay_s').value)
+    parameter_types = (BagPlayerParams,)
+
+    def __init__(self, **kwargs) -> None:
+        """Declare the parameters (extra kwargs go to rclpy Node)."""
+        super().__init__('bag_player', **kwargs)
+        self.params = p = declare_parameters(self, BagPlayerParams)
+        self.bag, self.rate, self.topics = p.bag, p.rate, [t for t in p.topics if t]
+        self.publish_clock, self.start_delay_s = p.publish_clock, p.start_delay_s
         self._pubs: dict[str, object] = {}
         self._clock_pub = self.create_publisher(Clock, '/clock', 10) if self.publish_clock else None
         self.published = 0
@@ -86,8 +84,8 @@ class BagPlayer(Node):
 
     def _wait_for_subscribers(self) -> None:
         """Block (before playback, not in a callback) until the named topics are subscribed, or time out."""
-        wanted = ['/' + t.lstrip('/') for t in self.get_parameter('wait_for_subscribers').value if t]
-        deadline = time.monotonic() + float(self.get_parameter('wait_timeout_s').value)
+        wanted = ['/' + t.lstrip('/') for t in self.params.wait_for_subscribers if t]
+        deadline = time.monotonic() + self.params.wait_timeout_s
         while wanted and time.monotonic() < deadline:
             missing = [t for t in wanted if t not in self._pubs or self._pubs[t].get_subscription_count() == 0]
             if not missing:
@@ -105,7 +103,7 @@ class BagPlayer(Node):
                 self.publisher_for('/' + topic, msgtype)
         self._wait_for_subscribers()
         messages = iter_bag(self.bag, self.topics)
-        if self.get_parameter('lockstep').value:
+        if self.params.lockstep:
             return self._play_lockstep(messages)
         pacer = None
         for rec in messages:
@@ -128,8 +126,8 @@ class BagPlayer(Node):
         from rclpy.executors import SingleThreadedExecutor
 
         barrier = ls.Barrier()
-        timeout_s = float(self.get_parameter('lockstep_timeout_s').value)
-        expected = [n for n in self.get_parameter('lockstep_participants').value if n]
+        timeout_s = self.params.lockstep_timeout_s
+        expected = [n for n in self.params.lockstep_participants if n]
         self.create_subscription(ls.ack_type(), ls.ACK_TOPIC, lambda m: barrier.on_ack(ls.ack_from_msg(m)),
                                  ls.ack_qos(reader=True))
         executor = SingleThreadedExecutor(context=self.context)
@@ -150,7 +148,7 @@ class BagPlayer(Node):
             wait(lambda: not barrier.link_blockers(graph, ls.own_endpoints(self)),
                  lambda: f'links not matched: {barrier.link_blockers(graph, ls.own_endpoints(self))}')
             time.sleep(self.start_delay_s)
-            step_ns = int(round(float(self.get_parameter('lockstep_step_s').value) * 1e9))
+            step_ns = int(round(self.params.lockstep_step_s * 1e9))
             clock = Clock()
             for boundary_ns, batch in lockstep_batches(messages, step_ns):
                 for rec in batch:

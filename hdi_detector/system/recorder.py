@@ -17,12 +17,14 @@ from __future__ import annotations
 import json
 import signal
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
 from hdi_detector.bag_io import BagError, BagWriter
+from hdi_detector.nodes.parameters import param
 from hdi_detector.system.playback import message_class
 from hdi_detector.system.topics import ALL_TOPICS, BEST_EFFORT_TOPICS, LATCHED_TOPICS
 
@@ -179,14 +181,30 @@ def record_until_stopped(node: Node, recorder: BagRecorder, stop: dict, use_sim_
         executor.shutdown()
 
 
+@dataclass(frozen=True)
+class RecorderParams:
+    """recorder's parameters."""
+
+    bag: str = param('', 'new bag folder to write')
+    storage: str = param('mcap', "'mcap' or 'sqlite3'")
+    topics: tuple[str, ...] = param(('',), 'topics to record (empty: all of the project topics)')
+    wait_for_publishers: tuple[str, ...] = param(('',), 'recorded topics whose publishers must be matched before '
+                                                 'ready_file is written')
+    ready_file: str = param('', 'file written once every wait_for_publishers topic has a matched publisher (empty: '
+                            'none)')
+    queue_depth: int = param(DEFAULT_QUEUE_DEPTH, 'queue depth per recorded topic [messages]: how long the recorder '
+                             'may be descheduled', (10, 1_000_000))
+
+
 def main(args: list[str] | None = None) -> int:
     """``recorder``: record the project's topics into a new bag until Ctrl-C / SIGTERM.
 
         ros2 run hdi_detector recorder --ros-args -p bag:=out/flight -p use_sim_time:=true
     """
     import rclpy
-    from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
     from rclpy.signals import SignalHandlerOptions
+
+    from hdi_detector.nodes.parameters import declare_parameters
 
     # Our own signal handlers: rclpy's would shut the context down at once, and with it the queues still to drain.
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
@@ -194,18 +212,10 @@ def main(args: list[str] | None = None) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.update(flag=True))
     node = rclpy.create_node('recorder')
-    bag = node.declare_parameter('bag', '', ParameterDescriptor(description='new bag folder to write')).value
-    storage = node.declare_parameter('storage', 'mcap', ParameterDescriptor(
-        description="'mcap' or 'sqlite3'")).value
-    topics = [t for t in node.declare_parameter('topics', [''], ParameterDescriptor(
-        description='topics to record (empty: all of the project topics)')).value if t]
-    wait_for = [t.lstrip('/') for t in node.declare_parameter('wait_for_publishers', [''], ParameterDescriptor(
-        description='recorded topics whose publishers must be matched before ready_file is written')).value if t]
-    ready_file = node.declare_parameter('ready_file', '', ParameterDescriptor(
-        description='file written once every wait_for_publishers topic has a matched publisher (empty: none)')).value
-    depth = int(node.declare_parameter('queue_depth', DEFAULT_QUEUE_DEPTH, ParameterDescriptor(
-        description='queue depth per recorded topic [messages]: how long the recorder may be descheduled',
-        integer_range=[IntegerRange(from_value=10, to_value=1_000_000, step=1)])).value)
+    p = declare_parameters(node, RecorderParams)
+    bag, storage, ready_file, depth = p.bag, p.storage, p.ready_file, p.queue_depth
+    topics = [t for t in p.topics if t]
+    wait_for = [t.lstrip('/') for t in p.wait_for_publishers if t]
     if not bag:
         node.get_logger().error('parameter "bag" is empty')
         node.destroy_node()

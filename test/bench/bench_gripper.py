@@ -31,7 +31,8 @@ from pathlib import Path
 
 from hdi_detector.gripper.ax12_sim import Ax12Model, Ax12PtyServer
 from hdi_detector.gripper.backend import GripperStatus
-from hdi_detector.gripper.dynamixel_gripper import DynamixelConfig, DynamixelGripper
+from hdi_detector.gripper.config import DynamixelConfig
+from hdi_detector.gripper.dynamixel_gripper import DynamixelGripper
 from hdi_detector.gripper.handover import DetectionInput, HandoverParams, HandoverState, HandoverStateMachine
 from hdi_detector.gripper.servo_worker import ServoWorker
 from hdi_detector.interactions import Interaction
@@ -293,7 +294,8 @@ def bench_mavlink_faults(n: int) -> None:
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     from test_gripper_mavlink import VehiclePeer  # the loopback peer of the tests
 
-    from hdi_detector.gripper.mavlink_gripper import MavlinkGripper, MavlinkGripperConfig
+    from hdi_detector.gripper.config import MavlinkGripperConfig
+    from hdi_detector.gripper.mavlink_gripper import MavlinkGripper
     print('MAVLink backend on loopback UDP (ack_timeout_s 0.3, retries 3):')
     for mode, label in (('ack', 'DO_GRIPPER release -> COMMAND_ACK accepted'), ('nack', 'NACK (DENIED) -> fault'),
                         ('silent', 'no COMMAND_ACK -> fault')):
