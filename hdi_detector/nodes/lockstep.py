@@ -45,6 +45,8 @@ RESUME_TOPIC = '/lockstep/resume'
 PAUSED_TOPIC = '/lockstep/paused'   # sim_node: the instant it holds at, once the step before it is consumed
 PARAM = 'lockstep'
 REANNOUNCE_S = 1.0
+STEP_S = 0.01        # default sim/bag time per batch: the feature step (100 Hz); sim_node's and bag_player's
+TIMEOUT_S = 20.0     # default wall time a batch may wait for the participants (sim_node, bag_player)
 # Not data-flow links of the lock-step: infrastructure topics every node has.
 _IGNORED_TOPICS = frozenset({'/rosout', '/parameter_events', '/clock', ACK_TOPIC, RESUME_TOPIC, PAUSED_TOPIC})
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from hdi_detector.nodes.lockstep import RESUME_TOPIC
+from hdi_detector.nodes.lockstep import RESUME_TOPIC, STEP_S, TIMEOUT_S
 from hdi_detector.nodes.parameters import param
 
 
@@ -53,11 +53,11 @@ class SimNodeParams:
         'Lock-step: advance sim time one lockstep_step_s batch at a time, each once the lock-step participants '
         '(onboard nodes with lockstep:=true) have consumed the previous one; real_time_factor is then the fastest '
         'pace. false: real time, paced by the wall clock.'), read_only=True)
-    lockstep_step_s: float = param(0.01, (
+    lockstep_step_s: float = param(STEP_S, (
         'Sim time per lock-step batch [s]: the feature step (100 Hz), so each batch ends on the IMU sample that '
         'closes a feature step and the detection of that step is back before the next.'), (0.0005, 1.0),
         read_only=True)
-    lockstep_timeout_s: float = param(20.0, (
+    lockstep_timeout_s: float = param(TIMEOUT_S, (
         'Wall time a batch (or a pause, or the start) may wait for the participants before the node ends with exit '
         'status 3, naming what is missing [s].'), (0.1, 3600.0), read_only=True)
     lockstep_participants: tuple[str, ...] = param(('',), (

@@ -49,8 +49,8 @@ class BagPlayerParams:
     wait_timeout_s: float = param(30.0, 'give up waiting for subscribers after this long [s]', (0.0, 600.0))
     lockstep: bool = param(False, 'play one lockstep_step_s of messages at a time, in the offline merge order, each '
                            'once the nodes with lockstep:=true have consumed the last (see the module docstring)')
-    lockstep_step_s: float = param(0.01, 'bag time per lock-step batch [s] (the feature step)', (0.0005, 1.0))
-    lockstep_timeout_s: float = param(20.0, 'wall time a batch may wait for the participants before playback fails '
+    lockstep_step_s: float = param(ls.STEP_S, 'bag time per lock-step batch [s] (the feature step)', (0.0005, 1.0))
+    lockstep_timeout_s: float = param(ls.TIMEOUT_S, 'wall time a batch may wait for the participants before playback fails '
                                       '(exit status 3) [s]', (0.1, 3600.0))
     lockstep_participants: tuple[str, ...] = param(('',), "nodes (e.g. '/estimator_node') whose first ack playback "
                                                    'waits for')

@@ -88,7 +88,10 @@ def markdown(executables: list[str]) -> str:
            'Generated from the nodes\' parameter descriptors by `python -m hdi_detector.system.param_doc '
            '--out doc/parameters.md` (do not edit by hand; `test/test_param_doc.py` checks it is current).',
            'Set them with `--ros-args -p name:=value` or a parameter file (`config/<platform>.yaml`); read-only '
-           'ones only at start-up. Every node also takes `use_sim_time`.', '']
+           'ones only at start-up. Every node also takes `use_sim_time`, and `lockstep` (take part in a lock-step '
+           'simulation: `hdi_detector.nodes.lockstep.ParticipantParams`) where it lists none of its own.',
+           'Each node declares them from the dataclasses its class names in `parameter_types`, one field per '
+           'parameter (`hdi_detector/nodes/parameters.py`; `test/test_node_parameters.py` checks they agree).', '']
     for exe in executables:
         out += [f'## {exe}', '', '| parameter | type | default | range | description |', '|---|---|---|---|---|']
         out += [f'| `{n}` | {t} | `{_cell(v)}` | {_cell(r)} | {_cell(d)} |' for n, t, v, r, d in describe(exe)]
