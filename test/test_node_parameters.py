@@ -143,6 +143,19 @@ def test_node_defaults_are_the_config_dataclasses_own() -> None:
     assert checked > 40
 
 
+def test_ros_type_values_are_rcl_interfaces_own() -> None:
+    from rcl_interfaces.msg import ParameterType
+
+    from hdi_detector.nodes.parameters import ros_type
+
+    for hint, name in ((bool, 'BOOL'), (int, 'INTEGER'), (float, 'DOUBLE'), (str, 'STRING'),
+                       (tuple[bool, ...], 'BOOL_ARRAY'), (tuple[int, ...], 'INTEGER_ARRAY'),
+                       (tuple[float, ...], 'DOUBLE_ARRAY'), (tuple[str, ...], 'STRING_ARRAY')):
+        assert ros_type(hint) == getattr(ParameterType, f'PARAMETER_{name}'), hint
+    with pytest.raises(TypeError):
+        ros_type(dict)
+
+
 @dataclasses.dataclass(frozen=True)
 class _Example:
     ratio: float = param(1, 'a double, given an int default', (0.0, 2.0))

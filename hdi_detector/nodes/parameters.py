@@ -13,7 +13,8 @@ rclpy-free logic, as :class:`hdi_detector.estimation.EstimatorParams` does) the 
                       node passes it to :func:`declare_parameters`, and the field's own default is a placeholder
 
 A default is stated once: where the rclpy-free logic has a config dataclass (``HandoverParams``,
-``DynamixelConfig``, ``BridgeConfig``, ``SessionLimits`` ...), the field's default is that class's attribute.
+``DynamixelConfig``, ``BridgeConfig``, ``SessionLimits`` ...), the field's default is that class's attribute,
+and :func:`config_from` builds that class from the like-named parameters.
 
     @dataclass(frozen=True)
     class FeatureNodeParams(StampGuardParams, IoLoopParams, ParameterLockParams):
@@ -35,7 +36,7 @@ from typing import Any, TypeVar
 
 T = TypeVar('T')
 
-# rcl_interfaces ParameterType values (the constants are repeated here so this module loads without ROS).
+# rcl_interfaces ParameterType values (repeated so this module loads without ROS; test_node_parameters checks them).
 _SCALARS = {bool: 1, int: 2, float: 3, str: 4}
 _ARRAYS = {bool: 6, int: 7, float: 8, str: 9}
 
