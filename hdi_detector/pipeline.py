@@ -25,7 +25,7 @@ from hdi_detector import bag_io
 from hdi_detector.features.compute import yaw_from_q
 from hdi_detector.features.extractor import DEFAULT_RATE_HZ, FeatureExtractor, FeatureStep
 from hdi_detector.interactions import CLASS_NAMES
-from hdi_detector.learning.dataset import FeatureTable
+from hdi_detector.features.table import FeatureTable
 
 IMU_TOPIC = 'imu/data_raw'
 MOCAP_TOPIC = 'mocap/pose'

@@ -184,10 +184,11 @@ def test_shipped_default_is_an_npz_readable_without_torch():
 
 def test_shipped_npz_files_hold_the_weights_of_their_pt():
     """After a retrain, re-export: python -m hdi_detector.learning.artifact export-npz hdi_detector/models/default.pt
-    (and python -m hdi_detector.sysid.export_npz export-npz hdi_detector/sysid/models/dnn_mrft_z.pt)."""
+    (and python -m hdi_detector.learning.artifact export-npz hdi_detector/sysid/models/dnn_mrft_z.pt)."""
     torch = pytest.importorskip('torch')
     torch.set_num_threads(1)
-    from hdi_detector.learning.artifact import DEFAULT_ARTIFACT_PATH, check_npz
+    from hdi_detector.artifact.meta import DEFAULT_ARTIFACT_PATH
+    from hdi_detector.artifact.pt import check_npz
     from hdi_detector.sysid.dnn_mrft import DEFAULT_MODEL, DEFAULT_TORCH_MODEL, DnnMrftModel
 
     assert check_npz(DEFAULT_ARTIFACT_PATH) is None

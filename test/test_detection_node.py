@@ -13,9 +13,9 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 
 from hdi_detector.detection import StreamingDetector
-from hdi_detector.detection.synthetic import random_artifact
+from hdi_detector.testing.random_model import random_artifact
 from hdi_detector.features.definitions import FEATURE_SETS
-from hdi_detector.learning.artifact import load_artifact
+from hdi_detector.artifact.pt import load_artifact
 from hdi_detector.system.processes import NodeSpec, ProcessGroup
 
 RATE_HZ = 250.0

@@ -49,7 +49,7 @@ def _compare(numpy_art, torch_art, bag) -> None:
 def test_numpy_step_equals_torch_in_float64_on_sample_bags(bag):
     """The same arithmetic: numpy's step and torch's LSTM, both in float64, agree within 1e-6 (to ~1e-12)."""
     from hdi_detector.detection.lstm_step import numpy_step
-    from hdi_detector.learning.artifact import torch_artifact
+    from hdi_detector.artifact.pt import torch_artifact
 
     art = load_numpy_artifact()
     model = torch_artifact(art).model.double()
@@ -73,16 +73,17 @@ def _softmax(z: np.ndarray) -> np.ndarray:
 
 @pytest.mark.parametrize('bag', BAGS, ids=[b.name for b in BAGS])
 def test_shipped_default_numpy_equals_torch_on_sample_bags(bag):
-    from hdi_detector.learning.artifact import DEFAULT_ARTIFACT_PATH, load_artifact
+    from hdi_detector.artifact.meta import DEFAULT_ARTIFACT_PATH
+    from hdi_detector.artifact.pt import load_artifact
 
     _compare(load_numpy_artifact(), load_artifact(DEFAULT_ARTIFACT_PATH), bag)
 
 
 def test_ensemble_numpy_equals_torch(tmp_path):
     """An ensemble of seeds (what ``train --ensemble`` writes) runs in numpy too, with the same numbers."""
-    from hdi_detector.detection.synthetic import random_model
-    from hdi_detector.learning.artifact import load_artifact, save_artifact
-    from hdi_detector.learning.model import HdiEnsemble
+    from hdi_detector.testing.random_model import random_model
+    from hdi_detector.artifact.pt import load_artifact, save_artifact
+    from hdi_detector.artifact.network import HdiEnsemble
 
     base = load_numpy_artifact()
     rng = np.random.default_rng(11)

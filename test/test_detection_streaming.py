@@ -7,11 +7,12 @@ import numpy as np
 import pytest
 import torch
 
-from hdi_detector.detection import DetectorConfigError, StreamingDetector, WindowedDetector
-from hdi_detector.detection.synthetic import random_artifact
+from hdi_detector.detection import DetectorConfigError, StreamingDetector
+from hdi_detector.testing.windowed_detector import WindowedDetector
+from hdi_detector.testing.random_model import random_artifact
 from hdi_detector.features.definitions import FEATURE_SETS
 from hdi_detector.interactions import Interaction
-from hdi_detector.learning.artifact import load_artifact
+from hdi_detector.artifact.pt import load_artifact
 
 RATE_HZ = 250.0
 DT_S = 1.0 / RATE_HZ
@@ -153,7 +154,7 @@ def test_one_thread_and_backend_choice(artifact):
 
 def test_numpy_step_equals_torch_for_stacked_layers(tmp_path):
     from hdi_detector.detection.lstm_step import NumpyLstmStep
-    from hdi_detector.learning.artifact import numpy_weights
+    from hdi_detector.artifact.pt import numpy_weights
 
     art = load_artifact(random_artifact(tmp_path / 'deep.pt', np.random.default_rng(9), layers=3, units=40,
                                         dense_units=20))

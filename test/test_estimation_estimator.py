@@ -9,7 +9,7 @@ import pytest
 from hdi_detector.estimation import EVENT_REASONS, REJECTION_REASONS, Estimator, EstimatorOutput, EstimatorParams
 from hdi_detector.estimation.offline import estimate_arrays
 from hdi_detector.estimation.quaternion import euler_zyx_from_q, yaw_of
-from hdi_detector.estimation.synthetic import synthetic_flight
+from hdi_detector.testing.synthetic_flight import synthetic_flight
 
 G = 9.81
 LEVEL = (0.0, 0.0, G)

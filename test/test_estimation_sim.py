@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hdi_detector.estimation.evaluation import ACCURACY_SCENARIOS, SETTLE_S, flight_accuracy
+from hdi_detector.testing.estimator_accuracy import ACCURACY_SCENARIOS, SETTLE_S, flight_accuracy
 from hdi_detector.sim import run_scenario
 
 TILT_BOUND_DEG = {'hover': 1.0, 'hover_mocap_dropouts': 1.0}  # the others: 3 deg

@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 
 from hdi_detector.detection import StreamingDetector
-from hdi_detector.detection.synthetic import random_artifact
+from hdi_detector.testing.random_model import random_artifact
 from hdi_detector.features.definitions import FEATURE_SETS
 from hdi_detector.input_checks import (FUTURE, NONFINITE, NONFINITE_STAMP, OUT_OF_RANGE, STALE, WRONG_LENGTH,
                                        CheckedInput, Limits, StampGuard, check_features, check_motors,
                                        check_quaternion, check_vector, feature_bounds)
-from hdi_detector.learning.artifact import load_artifact
+from hdi_detector.artifact.pt import load_artifact
 
 NAMES = list(FEATURE_SETS['six_ez'])
 

@@ -106,7 +106,7 @@ def test_a_bag_labelled_from_its_button_topic(tmp_path):
 
 
 def test_a_csv_gets_label_columns(tmp_path):
-    from hdi_detector.learning.dataset import FeatureTable, load_feature_csv, save_feature_csv
+    from hdi_detector.features.table import FeatureTable, load_feature_csv, save_feature_csv
     t = np.arange(0.0, 10.0, 0.01) + 100.0
     table = FeatureTable(t_s=t, names=('z_error_m',), values=np.zeros((len(t), 1)), labels=np.zeros(len(t), np.int64),
                          class_names=('none',), source='x')

@@ -6,8 +6,8 @@ import pytest
 
 from conftest import REAL_FLIGHTS, needs_real_flights
 from hdi_detector.interactions import Interaction
-from hdi_detector.learning.dataset import (DatasetError, FeatureTable, class_index, class_weights, load_feature_csv,
-                                          mirror_yaw, resample_table, save_feature_csv, windows)
+from hdi_detector.features.table import DatasetError, FeatureTable, load_feature_csv, save_feature_csv
+from hdi_detector.learning.dataset import class_index, class_weights, mirror_yaw, resample_table, windows
 from hdi_detector.learning.metrics import event_metrics
 from hdi_detector.learning.sources import split_flights, split_tail
 

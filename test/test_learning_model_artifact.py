@@ -6,8 +6,9 @@ import pytest
 import torch
 
 from hdi_detector.features.definitions import FEATURE_SETS
-from hdi_detector.learning.artifact import (ArtifactError, ArtifactMeta, load_artifact, save_artifact)
-from hdi_detector.learning.model import HdiLstm
+from hdi_detector.artifact.meta import ArtifactError, ArtifactMeta
+from hdi_detector.artifact.pt import load_artifact, save_artifact
+from hdi_detector.artifact.network import HdiLstm
 
 torch.set_num_threads(1)
 

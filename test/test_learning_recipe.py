@@ -8,9 +8,10 @@ import pytest
 import torch
 
 from hdi_detector.interactions import Interaction
-from hdi_detector.learning.artifact import load_artifact, save_artifact
-from hdi_detector.learning.dataset import FeatureTable, boundary_mask, jitter_windows, time_warp
-from hdi_detector.learning.model import HdiEnsemble, HdiLstm
+from hdi_detector.artifact.pt import load_artifact, save_artifact
+from hdi_detector.features.table import FeatureTable
+from hdi_detector.learning.dataset import boundary_mask, jitter_windows, time_warp
+from hdi_detector.artifact.network import HdiEnsemble, HdiLstm
 from hdi_detector.learning.paper_protocol import paper_split, run_paper_protocol, window_tables
 from hdi_detector.learning.train import TrainConfig, fit, fit_ensemble, refit
 
@@ -148,7 +149,7 @@ def test_gaps_split_training_and_restart_evaluation():
 
 
 def test_train_cli_loo_recipe_and_paper_split(tmp_path, capsys):
-    from hdi_detector.learning.dataset import save_feature_csv
+    from hdi_detector.features.table import save_feature_csv
     from hdi_detector.learning.train_cli import main
     paths = [str(save_feature_csv(_gappy(i), tmp_path / f'f{i}.csv')) for i in range(3)]
     tiny = ['--rate-hz', '50', '--epochs', '2', '--units', '8', '--layers', '1', '--optimizers', 'adam',
@@ -165,7 +166,7 @@ def test_train_cli_loo_recipe_and_paper_split(tmp_path, capsys):
 
 def test_recipe_artifact_is_an_ensemble_the_evaluate_cli_reads(tmp_path, capsys):
     from hdi_detector.learning import evaluate_cli, train_cli
-    from hdi_detector.learning.dataset import save_feature_csv
+    from hdi_detector.features.table import save_feature_csv
     paths = [str(save_feature_csv(_gappy(i), tmp_path / f'f{i}.csv')) for i in range(3)]
     out = tmp_path / 'twist.pt'
     assert train_cli.main([*paths[:2], '--val', paths[2], '--trials', '1', '--recipe', 'real-twist', '--rate-hz', '50',
@@ -179,7 +180,7 @@ def test_recipe_artifact_is_an_ensemble_the_evaluate_cli_reads(tmp_path, capsys)
 
 def test_train_cli_trials_0_trains_the_recipe_and_says_how_n_was_chosen(tmp_path):
     from hdi_detector.learning import train_cli
-    from hdi_detector.learning.dataset import save_feature_csv
+    from hdi_detector.features.table import save_feature_csv
     paths = [str(save_feature_csv(_gappy(i), tmp_path / f'f{i}.csv')) for i in range(3)]
     tiny = ['--rate-hz', '50', '--epochs', '1', '--units', '8', '--window-s', '2', '--ensemble', '1', '--quiet']
     out = tmp_path / 'm.pt'

@@ -10,8 +10,8 @@ import pytest
 import torch
 
 from hdi_detector.interactions import Interaction
-from hdi_detector.learning.artifact import load_artifact
-from hdi_detector.learning.dataset import FeatureTable, save_feature_csv
+from hdi_detector.artifact.pt import load_artifact
+from hdi_detector.features.table import FeatureTable, save_feature_csv
 from hdi_detector.learning.search import SearchSpace, finished_trials, run_search
 from hdi_detector.learning.train import TrainConfig, fit
 

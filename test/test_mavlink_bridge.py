@@ -18,7 +18,7 @@ from hdi_detector.mavlink.bridge import (BridgeConfig, ImuSample, LinkEvent, Lin
                                          PoseSample, SetpointSample)
 from hdi_detector.mavlink.connection import parse_connection
 from hdi_detector.mavlink.motors import POSITION_PRESERVING_MAP, MotorMapping
-from hdi_detector.mavlink.peer import AutopilotPeer
+from hdi_detector.testing.autopilot_peer import AutopilotPeer
 
 RX_S = 1000.0
 
@@ -473,7 +473,7 @@ def test_autopilot_reboot_is_reported() -> None:
 def test_simulated_flight_through_the_bridge_feeds_the_estimator_consistently() -> None:
     """sim truth (ENU/FLU) -> PX4-style MAVLink (NED/FRD) -> bridge -> Estimator: the estimate matches the truth."""
     from hdi_detector.estimation import Estimator, EstimatorParams
-    from hdi_detector.mavlink.peer import BufferLink, flight_log_schedule, send_scheduled
+    from hdi_detector.testing.autopilot_peer import BufferLink, flight_log_schedule, send_scheduled
     from hdi_detector.sim import load_scenario, run_scenario
 
     yaw_rad = 0.8

@@ -20,7 +20,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import Imu
 
 from hdi_detector.mavlink import frames
-from hdi_detector.mavlink.peer import AutopilotPeer, flight_log_schedule, send_scheduled
+from hdi_detector.testing.autopilot_peer import AutopilotPeer, flight_log_schedule, send_scheduled
 from hdi_detector.sim import load_scenario, run_scenario
 from hdi_detector.system.processes import NodeSpec, ProcessGroup, executable
 from hdi_detector_msgs.msg import MotorCommands

@@ -7,7 +7,7 @@ import pytest
 import rclpy
 from rclpy.parameter import Parameter
 
-from hdi_detector.detection.synthetic import random_artifact
+from hdi_detector.testing.random_model import random_artifact
 
 
 @pytest.fixture(scope='module')

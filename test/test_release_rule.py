@@ -125,7 +125,7 @@ def test_widened_network_ignores_the_added_input_and_gates_live(tmp_path):
     import torch
 
     from hdi_detector.detection import StreamingDetector
-    from hdi_detector.learning.artifact import load_artifact, save_artifact
+    from hdi_detector.artifact.pt import load_artifact, save_artifact
     from hdi_detector.learning.widen import widen
     art = load_artifact(None)
     model, meta = widen(art, 'six_ezf', 'widened-test')

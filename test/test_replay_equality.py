@@ -22,7 +22,7 @@ from hdi_detector.cdr_columns import decode_columns
 from hdi_detector.detection import StreamingDetector
 from hdi_detector.estimation import Estimator
 from hdi_detector.features.extractor import FeatureExtractor
-from hdi_detector.learning.artifact import load_artifact
+from hdi_detector.artifact.pt import load_artifact
 from hdi_detector.pipeline import IMU_TOPIC, LABEL_TOPIC, MOCAP_TOPIC, MOTORS_TOPIC, SETPOINT_TOPIC, label_steps
 from hdi_detector.system.replay_eval import replay_bag
 

@@ -27,7 +27,7 @@ from std_srvs.srv import Trigger
 import pytest
 
 from hdi_detector.sysid import MrftConfig, PlantParams, PlatformParams, normalising_factor_g
-from hdi_detector.sysid.vehicle_relay import VehicleRelay
+from hdi_detector.sim.vehicle_relay import VehicleRelay
 from hdi_detector.sysid.plant_model import LinearPlantBank
 from hdi_detector.system.processes import NodeSpec, ProcessGroup, wait_for
 from hdi_detector_msgs.msg import ControllerOverride, MotorCommands, SystemIdentification

@@ -105,7 +105,7 @@ def test_normalisation_from_identified_parameters_matches_the_analytic_one(name)
     from hdi_detector.sysid.dnn_mrft import DnnMrftModel
     from hdi_detector.sysid.identify import identify
     from hdi_detector.sysid.mrft import MrftConfig
-    from hdi_detector.sysid.sim_mrft import run_session_on_sim
+    from hdi_detector.sim.mrft_flight import run_session_on_sim
     torch.set_num_threads(1)
     recs = run_session_on_sim(ideal_platform(name), MrftConfig(h=5.0, beta=-0.5, noise_band=0.0015),
                               MrftConfig(h=7.0, beta=-0.8, noise_band=0.0015), 10.0, np.random.default_rng(3))
@@ -155,9 +155,10 @@ def test_artifact_states_its_normalisation_and_sysid_node_reads_it(tmp_path):
     import json
 
     from hdi_detector.features.definitions import FEATURE_SETS
-    from hdi_detector.learning.artifact import NORMALISATIONS as ARTIFACT_NORMALISATIONS
-    from hdi_detector.learning.artifact import ArtifactError, ArtifactMeta, save_artifact
-    from hdi_detector.learning.model import HdiLstm
+    from hdi_detector.artifact.meta import NORMALISATIONS as ARTIFACT_NORMALISATIONS
+    from hdi_detector.artifact.meta import ArtifactError, ArtifactMeta
+    from hdi_detector.artifact.pt import save_artifact
+    from hdi_detector.artifact.network import HdiLstm
     from hdi_detector.nodes.sysid_node import trained_platform_from_artifact
     from hdi_detector.sysid.tuning import MODEL_NORMALISATIONS as NORMALISATIONS
     assert ARTIFACT_NORMALISATIONS == NORMALISATIONS

@@ -17,7 +17,7 @@ import pytest
 from hdi_detector.sysid import MrftConfig, PlantParams
 from hdi_detector.sysid.plant_model import LinearPlantBank
 from hdi_detector.sysid.session import Phase, SessionLimits, SysidSession
-from hdi_detector.sysid.vehicle_relay import VehicleRelay
+from hdi_detector.sim.vehicle_relay import VehicleRelay
 
 PAYLOAD = PlantParams(0.2337, 0.5794, 0.0177, 0.0526)
 DT = 0.004

@@ -140,7 +140,7 @@ def test_payload_identified_in_flight_sets_g_and_the_pull_hands_over(tmp_path):
     feature_node through its parameter service; the relay's oscillation looks like pulls to the detector, and
     gripper_node refuses every release while control/override is active (and override_grace_s after); the
     real pull afterwards is detected with the identified G and hands over."""
-    from hdi_detector.nodes.sysid_node import start_action
+    from hdi_detector.testing.flight_actions import start_action
     from hdi_detector_msgs.msg import ControllerOverride
 
     replies = []

@@ -11,7 +11,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 
 from conftest import REPO_ROOT, TEST_DOMAIN_ID
-from hdi_detector.learning.artifact import load_artifact
+from hdi_detector.artifact.pt import load_artifact
 from hdi_detector.nodes.lockstep import Participant
 from hdi_detector.system.processes import NodeSpec, ProcessGroup
 from hdi_detector.system.replay_eval import find_bags, main as replay_main, replay_bag

@@ -1,8 +1,9 @@
 """Torch-free model files: the detector artifact's metadata and its weights as plain numpy arrays (.npz).
 
 This package sits below ``detection`` and ``learning``: the vehicle's nodes read models through it without
-importing torch. ``hdi_detector.learning.artifact`` adds the torch side (the ``.pt`` written by training,
-the ``export-npz`` conversion).
+importing torch. Two modules add the torch side and import torch, so this ``__init__`` never imports them:
+``network`` (the LSTM classifier, HdiLstm / HdiEnsemble) and ``pt`` (the ``.pt`` training writes, loading it
+as a torch model, its ``.npz`` export). The ``export-npz`` command is ``hdi_detector.learning.artifact``.
 """
 from hdi_detector.artifact.meta import (ARTIFACT_FORMAT, DEFAULT_ARTIFACT_PATH, DEFAULT_NPZ_PATH, FORMAT_VERSION,
                                         ArtifactError, ArtifactMeta, read_meta)

@@ -1,7 +1,7 @@
 """Touch detection: streaming LSTM inference and the paper's n-consecutive-steps confirmation.
 
 ``ConfirmationFilter`` / ``confirm_sequence`` are torch-free (evaluation metrics import them alone);
-``StreamingDetector`` and ``WindowedDetector`` import torch lazily through this package's attributes.
+``StreamingDetector`` is imported lazily through this package's attributes (its torch step imports torch).
 """
 from __future__ import annotations
 
@@ -15,14 +15,9 @@ from hdi_detector.detection.confirmation import (
 )
 
 if TYPE_CHECKING:  # pragma: no cover
-    from hdi_detector.detection.streaming import (
-        DetectionResult,
-        DetectorConfigError,
-        StreamingDetector,
-        WindowedDetector,
-    )
+    from hdi_detector.detection.streaming import DetectionResult, DetectorConfigError, StreamingDetector
 
-_STREAMING = ('DetectionResult', 'DetectorConfigError', 'StreamingDetector', 'WindowedDetector',
+_STREAMING = ('DetectionResult', 'DetectorConfigError', 'StreamingDetector',
               'names_mismatch', 'class_interactions', 'default_confirmation_steps', 'DEFAULT_CONFIRMATION_S')
 
 __all__ = ['ConfirmationFilter', 'ConfirmationState', 'confirm_sequence', 'confirmed_events', *_STREAMING]

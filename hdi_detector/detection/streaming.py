@@ -121,7 +121,7 @@ def _last_logits(logits: Any) -> Any:
 class _ArtifactInference:
     """What the streaming and windowed detectors share: validation, normalisation, model, classes.
 
-    ``artifact`` is a :class:`NumpyArtifact` (arrays; torch-free) or a torch ``learning.artifact.Artifact``.
+    ``artifact`` is a :class:`NumpyArtifact` (arrays; torch-free) or a torch ``artifact.pt.Artifact``.
     """
 
     def __init__(self, artifact: ArtifactInfo, feature_names: Sequence[str] | None) -> None:
@@ -153,7 +153,7 @@ class _ArtifactInference:
             # intra-op threads only add synchronisation overhead for batch-1 steps.
             torch.set_num_threads(int(num_threads))
         if self.model is None:
-            from hdi_detector.learning.artifact import torch_artifact
+            from hdi_detector.artifact.pt import torch_artifact
             self.model = torch_artifact(self.artifact).model
         self.model.eval()
 
@@ -169,7 +169,7 @@ class StreamingDetector(_ArtifactInference):
     """Per-step LSTM classification with the paper's n-consecutive confirmation.
 
     ``artifact`` is a loaded model artifact (``hdi_detector.artifact.load_numpy_artifact``, or a torch one
-    from ``hdi_detector.learning.artifact.load_artifact``): feature_names, feature_rate_hz, norm_mean,
+    from ``hdi_detector.artifact.pt.load_artifact``): feature_names, feature_rate_hz, norm_mean,
     norm_std, class_names, model_id, and the weights. ``confirmation_steps`` is
     the paper's n; a gap between accepted steps longer than ``max_gap_s`` resets the recurrent state and
     the count (the LSTM assumes evenly spaced steps). ``feature_names``, when given, is checked against the
@@ -211,7 +211,7 @@ class StreamingDetector(_ArtifactInference):
             if isinstance(artifact, NumpyArtifact):
                 self._np_step = lstm_step.numpy_step(artifact.weights, artifact.architecture)
             else:  # a torch artifact: its state dict as arrays, where the numpy step reproduces the network
-                from hdi_detector.learning.artifact import numpy_weights
+                from hdi_detector.artifact.pt import numpy_weights
                 try:
                     self._np_step = lstm_step.numpy_step(numpy_weights(self.model), self.model.architecture())
                 except ValueError as exc:
@@ -347,41 +347,3 @@ class StreamingDetector(_ArtifactInference):
                 self.gate.reset()
         self._pending_reset = None
         return reason
-
-
-class WindowedDetector(_ArtifactInference):
-    """The peer of :class:`StreamingDetector`: recompute the LSTM over the last ``window_steps`` every step.
-
-    No recurrent state is carried; each step runs the window from the zero state and takes the last
-    output. Used by the benchmark (cost per step grows with the window) and as a test reference (with a
-    window at least as long as the sequence it equals streaming).
-    """
-
-    def __init__(self, artifact: ArtifactInfo, window_steps: int, num_threads: int | None = 1) -> None:
-        """``window_steps`` >= 1 steps kept (the torch model: this peer needs torch)."""
-        super().__init__(artifact, None)
-        self._use_torch(num_threads)
-        if int(window_steps) < 1:
-            raise DetectorConfigError(f'window_steps must be >= 1, got {window_steps!r}')
-        self.window_steps = int(window_steps)
-        self._buf = np.zeros((self.window_steps, len(self.feature_names)), dtype=np.float32)
-        self._count = 0
-
-    def reset(self) -> None:
-        """Empty the window."""
-        self._count = 0
-
-    def step(self, values: Sequence[float] | np.ndarray) -> np.ndarray:
-        """Append one step of raw values; returns the class probabilities at it (float32, artifact order)."""
-        x = self._normalise(np.asarray(values, dtype=np.float64))
-        if self._count < self.window_steps:
-            self._buf[self._count] = x
-            self._count += 1
-        else:
-            self._buf[:-1] = self._buf[1:]
-            self._buf[-1] = x
-        torch = self._torch
-        window = torch.from_numpy(self._buf[: self._count])[None]
-        with torch.inference_mode():
-            logits, _ = self.model(window)
-        return self._probabilities(logits)

@@ -145,7 +145,7 @@ def label_bag(bag: Path, out: Path, ranges: list[LabelRange], args: argparse.Nam
 
 def label_csv(path: Path, out: Path, ranges: list[LabelRange], args: argparse.Namespace) -> tuple[list[LabelRange], float]:
     """Write ``out``: the feature table of ``path`` with label columns from ``ranges``."""
-    from hdi_detector.learning.dataset import DatasetError, load_feature_csv, save_feature_csv
+    from hdi_detector.features.table import DatasetError, load_feature_csv, save_feature_csv
     if args.button:
         raise LabelError('--button needs a bag (a CSV has no button topic)')
     try:

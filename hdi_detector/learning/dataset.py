@@ -1,69 +1,16 @@
-"""Feature tables (one flight's features + labels over time), CSV I/O, resampling, windows, statistics.
+"""Training data from feature tables: class indices, resampling, windows, statistics, augmentation.
 
-A table's labels are ``Interaction`` values (0 none, 1 pull, 2 twist, 3 push, 4 wind) per row, whatever
-subset of classes the flight labels; models map them to their own class indices with ``class_index``.
-
-CSV layout (the real-flight files of ``/work/shared/real_flights``): ``t_s``, feature columns named as
-``hdi_detector.features.ALL_FEATURES``, and one ``label_<class>`` column (0/1) per labelled class; a row
-with every label 0 is ``none``.
+A table (``hdi_detector.features.table.FeatureTable``, with its CSV I/O) labels rows with ``Interaction``
+values; models map them to their own class indices with ``class_index``.
 """
 from __future__ import annotations
 
-import csv
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
-from hdi_detector.features.definitions import ALL_FEATURES
-from hdi_detector.interactions import CLASS_NAMES, Interaction
-
-
-class DatasetError(ValueError):
-    """A feature table is malformed or lacks what a model needs (names the file)."""
-
-
-@dataclass
-class FeatureTable:
-    """One flight: times (T,), raw features (T, F) named ``names``, labels (T,) as Interaction values."""
-
-    t_s: np.ndarray
-    names: tuple[str, ...]
-    values: np.ndarray
-    labels: np.ndarray
-    class_names: tuple[str, ...]
-    """Classes this flight is labelled for ('none' first), e.g. ('none', 'twist') for the real flights."""
-    source: str = ''
-    info: dict = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        self.t_s = np.asarray(self.t_s, dtype=np.float64)
-        self.values = np.asarray(self.values, dtype=np.float64).reshape(len(self.t_s), len(self.names))
-        self.labels = np.asarray(self.labels, dtype=np.int64).reshape(len(self.t_s))
-
-    def __len__(self) -> int:
-        return len(self.t_s)
-
-    def rows(self, sl: slice, tag: str, info: dict | None = None) -> 'FeatureTable':
-        """The rows ``sl`` of this flight as a table of their own, its source tagged ``<source>[<tag>]``
-        (``info``: a copy of this table's unless given)."""
-        return FeatureTable(t_s=self.t_s[sl], names=self.names, values=self.values[sl], labels=self.labels[sl],
-                            class_names=self.class_names, source=f'{self.source}[{tag}]',
-                            info=dict(self.info) if info is None else info)
-
-    def select(self, names: Sequence[str]) -> np.ndarray:
-        """Values of the named features (T, len(names)); DatasetError naming what is missing."""
-        missing = [n for n in names if n not in self.names]
-        if missing:
-            raise DatasetError(f'{self.source or "table"}: lacks feature(s) {missing} (has {list(self.names)})')
-        idx = [self.names.index(n) for n in names]
-        return self.values[:, idx]
-
-    @property
-    def duration_s(self) -> float:
-        """Time covered, first to last row (gaps included)."""
-        return float(self.t_s[-1] - self.t_s[0]) if len(self.t_s) else 0.0
+from hdi_detector.features.table import FeatureTable
+from hdi_detector.interactions import Interaction
 
 
 def class_index(labels: np.ndarray, class_names: Sequence[str]) -> np.ndarray:
@@ -72,57 +19,6 @@ def class_index(labels: np.ndarray, class_names: Sequence[str]) -> np.ndarray:
     for i, name in enumerate(class_names):
         lut[int(Interaction.from_label(name))] = i
     return lut[np.asarray(labels, dtype=np.int64)]
-
-
-def load_feature_csv(path: str | Path) -> FeatureTable:
-    """Read a feature-table CSV (t_s, feature columns, label_<class> columns)."""
-    path = Path(path)
-    try:
-        with path.open(newline='') as fh:
-            header = next(csv.reader(fh))
-        data = np.loadtxt(path, delimiter=',', skiprows=1, ndmin=2)
-    except (OSError, StopIteration, ValueError) as exc:
-        raise DatasetError(f'{path}: cannot read feature table ({exc})') from None
-    header = [h.strip() for h in header]
-    if 't_s' not in header:
-        raise DatasetError(f'{path}: no t_s column (columns: {header})')
-    if data.shape[1] != len(header):
-        raise DatasetError(f'{path}: {data.shape[1]} values per row for {len(header)} columns')
-    if not np.all(np.isfinite(data)):
-        raise DatasetError(f'{path}: non-finite values in the table')
-    t = data[:, header.index('t_s')]
-    if np.any(np.diff(t) <= 0):
-        raise DatasetError(f'{path}: t_s is not strictly increasing')
-    names = tuple(h for h in header if h in ALL_FEATURES)
-    unknown = [h for h in header if h != 't_s' and h not in ALL_FEATURES and not h.startswith('label_')]
-    if unknown:
-        raise DatasetError(f'{path}: unknown columns {unknown}')
-    label_cols = [h for h in header if h.startswith('label_')]
-    labels = np.zeros(len(t), dtype=np.int64)
-    classes = ['none']
-    for col in label_cols:
-        cls = Interaction.from_label(col[len('label_'):])
-        on = data[:, header.index(col)] > 0.5
-        if np.any(on & (labels != 0)):
-            raise DatasetError(f'{path}: rows labelled with more than one class ({col})')
-        labels[on] = int(cls)
-        classes.append(cls.label)
-    values = np.stack([data[:, header.index(n)] for n in names], axis=1) if names else np.zeros((len(t), 0))
-    classes_sorted = tuple(c for c in CLASS_NAMES if c in classes)
-    return FeatureTable(t_s=t, names=names, values=values, labels=labels, class_names=classes_sorted,
-                        source=str(path))
-
-
-def save_feature_csv(table: FeatureTable, path: str | Path) -> Path:
-    """Write ``table`` in the CSV layout ``load_feature_csv`` reads (one label column per labelled class)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    label_classes = [c for c in table.class_names if c != 'none']
-    cols = [table.t_s[:, None], table.values]
-    cols += [(table.labels == int(Interaction.from_label(c)))[:, None].astype(float) for c in label_classes]
-    header = ','.join(['t_s', *table.names, *(f'label_{c}' for c in label_classes)])
-    np.savetxt(path, np.hstack(cols), delimiter=',', header=header, comments='', fmt='%.9g')
-    return path
 
 
 def resample_table(table: FeatureTable, rate_hz: float, method: str = 'mean') -> FeatureTable:

@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 from hdi_detector import cli
-from hdi_detector.learning.dataset import DatasetError
+from hdi_detector.features.table import DatasetError
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -49,7 +49,8 @@ def main(argv: list[str] | None = None) -> int:
         return cli.report(parser.prog, missing)
     import torch
     torch.set_num_threads(max(1, args.threads))
-    from hdi_detector.learning.artifact import ArtifactError, load_artifact
+    from hdi_detector.artifact.meta import ArtifactError
+    from hdi_detector.artifact.pt import load_artifact
     from hdi_detector.learning.evaluation import evaluate_flight, metrics_markdown, write_report
     from hdi_detector.learning.sources import load_tables
 

@@ -8,9 +8,10 @@ from pathlib import Path
 import numpy as np
 
 from hdi_detector.interactions import Interaction
-from hdi_detector.learning.dataset import FeatureTable, class_index
+from hdi_detector.features.table import FeatureTable
+from hdi_detector.learning.dataset import class_index
 from hdi_detector.learning.metrics import EventMetrics, confusion_matrix, event_metrics
-from hdi_detector.learning.model import HdiLstm
+from hdi_detector.artifact.network import HdiLstm
 from hdi_detector.learning.train import accuracies, at_rate, predict_proba
 
 

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from hdi_detector.cli import progress_line
-from hdi_detector.learning.dataset import FeatureTable
+from hdi_detector.features.table import FeatureTable
 from hdi_detector.learning.evaluation import FlightEval, choose_confirmation, evaluate_flight, pooled
 from hdi_detector.learning.search import SearchSpace, best_config, run_search
 from hdi_detector.learning.sources import split_tail

@@ -25,7 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hdi_detector.learning.dataset import FeatureTable, class_index
+from hdi_detector.features.table import FeatureTable
+from hdi_detector.learning.dataset import class_index
 from hdi_detector.learning.metrics import confusion_matrix
 from hdi_detector.learning.train import TrainConfig, TrainResult, accuracies, at_rate, fit_ensemble, predict_proba
 

@@ -22,7 +22,7 @@ from pathlib import Path
 import optuna
 
 from hdi_detector.features.definitions import FEATURE_SETS
-from hdi_detector.learning.dataset import FeatureTable
+from hdi_detector.features.table import FeatureTable
 from hdi_detector.learning.train import TrainConfig, TrainResult, fit
 
 LAYERS = (1, 2, 3)

@@ -18,7 +18,7 @@ from pathlib import Path
 import yaml
 
 from hdi_detector.features.extractor import DEFAULT_RATE_HZ
-from hdi_detector.learning.dataset import save_feature_csv
+from hdi_detector.features.table import save_feature_csv
 
 TRAINED_PLATFORM = 'qdrone'
 

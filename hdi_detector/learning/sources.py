@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hdi_detector.learning.dataset import DatasetError, FeatureTable, load_feature_csv
+from hdi_detector.features.table import DatasetError, FeatureTable, load_feature_csv
 
 
 def is_bag(path: Path) -> bool:

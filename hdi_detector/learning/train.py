@@ -14,11 +14,11 @@ import torch
 from torch import nn
 
 from hdi_detector.features.definitions import feature_names
-from hdi_detector.learning.artifact import ArtifactMeta
-from hdi_detector.learning.dataset import (FeatureTable, boundary_mask, class_index, class_weights, gap_starts,
-                                          jitter_windows, mirror_yaw, norm_stats, resample_table, split_at_gaps,
-                                          time_warp, windows)
-from hdi_detector.learning.model import HdiEnsemble, HdiLstm
+from hdi_detector.artifact.meta import ArtifactMeta
+from hdi_detector.features.table import FeatureTable
+from hdi_detector.learning.dataset import (boundary_mask, class_index, class_weights, gap_starts, jitter_windows,
+                                           mirror_yaw, norm_stats, resample_table, split_at_gaps, time_warp, windows)
+from hdi_detector.artifact.network import HdiEnsemble, HdiLstm
 
 
 @dataclass

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from hdi_detector import cli
-from hdi_detector.learning.dataset import DatasetError
+from hdi_detector.features.table import DatasetError
 from hdi_detector.learning.search import DEFAULT_TRIALS, LAYERS, OPTIMIZERS, PAPER_SETS, UNITS, SearchSpace
 from hdi_detector.learning.train import TrainConfig
 
@@ -168,7 +168,7 @@ def main(argv: list[str] | None = None) -> int:
         return cli.report(parser.prog, f'--platform-params is not JSON: {exc}')
     import torch
     torch.set_num_threads(max(1, args.threads))
-    from hdi_detector.learning.artifact import load_artifact, save_artifact
+    from hdi_detector.artifact.pt import load_artifact, save_artifact
     from hdi_detector.learning.train import TrainResult
     from hdi_detector.learning.evaluation import evaluate_flight, metrics_markdown, write_report
     from hdi_detector.learning.loo import choose_n, fit_and_confirm, leave_one_flight_out
@@ -300,7 +300,7 @@ def _final_n(args, res, cfg, tables, val, classes, budget, n_val: int, log) -> t
 
 def _write(args, res, cfg, n: int, model_id: str, training: dict, test, log) -> int:
     """Save the artifact (+ .json) and evaluate the test flights."""
-    from hdi_detector.learning.artifact import save_artifact
+    from hdi_detector.artifact.pt import save_artifact
     from hdi_detector.learning.evaluation import evaluate_flight, metrics_markdown, write_report
     platform_params = json.loads(args.platform_params)
     if args.platform and not platform_params:

@@ -18,8 +18,9 @@ import sys
 import torch
 
 from hdi_detector.features.definitions import feature_names
-from hdi_detector.learning.artifact import Artifact, ArtifactMeta
-from hdi_detector.learning.model import HdiEnsemble, HdiLstm
+from hdi_detector.artifact.pt import Artifact
+from hdi_detector.artifact.meta import ArtifactMeta
+from hdi_detector.artifact.network import HdiEnsemble, HdiLstm
 
 
 def _widen_lstm(model: HdiLstm, index: list[int], n_new: int) -> HdiLstm:
@@ -61,7 +62,7 @@ def widen(artifact: Artifact, feature_set: str, model_id: str = '') -> tuple[Hdi
 
 def main(argv: list[str] | None = None) -> int:
     """Command line."""
-    from hdi_detector.learning.artifact import load_artifact, save_artifact
+    from hdi_detector.artifact.pt import load_artifact, save_artifact
     ap = argparse.ArgumentParser(prog='python -m hdi_detector.learning.widen', description=__doc__.split('\n')[0])
     ap.add_argument('src')
     ap.add_argument('dst')

@@ -2,7 +2,8 @@
 
 Modules: ``frames`` (MAVROS ftf conversions), ``time_sync`` (autopilot time -> ROS time),
 ``motors`` (actuator outputs -> MotorCommands numbering), ``connection`` (connection strings),
-``bridge`` (MavlinkBridge), ``peer`` (a pymavlink autopilot stand-in for tests, benchmarks and demos).
+``bridge`` (MavlinkBridge). The pymavlink autopilot stand-in for tests and benchmarks is
+``hdi_detector.testing.autopilot_peer``.
 """
 from hdi_detector.mavlink.bridge import (AttitudeSample, BridgeConfig, BridgeStatus, ImuSample, LinkEvent, LinkState,
                                          MavlinkBridge, MotorSample, PoseSample, SetpointSample)

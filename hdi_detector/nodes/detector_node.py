@@ -100,7 +100,7 @@ class DetectorNode(Node):
             ParameterType.PARAMETER_STRING, read_only=True)).value
 
         if backend == 'torch' and str(model_path).endswith('.pt'):
-            from hdi_detector.learning.artifact import load_artifact  # torch, asked for by the parameter
+            from hdi_detector.artifact.pt import load_artifact  # torch, asked for by the parameter
             artifact = load_artifact(model_path)
         else:
             artifact = load_numpy_artifact(model_path)

@@ -71,7 +71,7 @@ from hdi_detector.sim.config import ConfigError
 from hdi_detector.sim.scenario import load_scenario
 from hdi_detector.sim.simulator import Simulator
 from hdi_detector.sysid.mrft import MrftConfig
-from hdi_detector.sysid.vehicle_relay import VehicleRelay
+from hdi_detector.sim.vehicle_relay import VehicleRelay
 from hdi_detector_msgs.msg import ControllerOverride, GripperState, InteractionLabel, MotorCommands
 
 NODE_NAME = 'sim_node'

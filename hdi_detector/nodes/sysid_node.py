@@ -492,19 +492,6 @@ class SysidNode(Node):
             super().destroy_node()
 
 
-def start_action(replies: list) -> Any:
-    """A ``run_flight`` action (``fn(group, node)``) that calls sysid/start once from the monitor node; the
-    replies are appended to ``replies`` (the flight tests and the benchmark retry it at a few times)."""
-    def start_identification(group, node) -> str:
-        if any(r.success for r in replies):
-            return 'already running'
-        client = node.create_client(Trigger, 'sysid/start')
-        client.wait_for_service(timeout_sec=5.0)
-        client.call_async(Trigger.Request()).add_done_callback(lambda f: replies.append(f.result()))
-        return 'sysid/start called'
-    return start_identification
-
-
 def main(args: list[str] | None = None) -> int:
     """Run the node until Ctrl-C; exit status 2 on bad parameters."""
     return run_node('sysid_node', SysidNode, args=args, start_errors=(ValueError, ParameterException),

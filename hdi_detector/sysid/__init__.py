@@ -2,10 +2,11 @@
 
 Public API: :class:`MrftRelay` / :class:`MrftConfig` (eq 15), :func:`measure_oscillation`,
 :func:`harmonic_balance` (eqs 16-17), :func:`identify` (DNN-MRFT + harmonic refinement + time-domain
-output-error fit of eq 11, ``time_fit``), ``vehicle_relay`` (the relay on the vehicle, ControllerOverride
-MODE_MRFT), ``session`` (one run as sysid_node drives it),
+output-error fit of eq 11, ``time_fit``), ``session`` (one run as sysid_node drives it),
 :func:`tune_pd`, :class:`PlatformParams` and :func:`normalising_factor_g` (eq 23), :class:`PlantParams`,
 :class:`DnnMrftModel` (the shipped classifier in ``sysid/models``), :func:`simulate_mrft` (linear eq 11).
+The relay on the (simulated) vehicle, ControllerOverride MODE_MRFT, is ``hdi_detector.sim.vehicle_relay``, and
+MRFT runs on the simulator are ``hdi_detector.sim.mrft_flight``: ``sim`` sits above ``sysid``.
 """
 from hdi_detector.sysid.dnn_mrft import DEFAULT_MODEL, DnnMrftModel, ParameterSpace
 from hdi_detector.sysid.identify import IdentificationResult, MrftRecord, identify

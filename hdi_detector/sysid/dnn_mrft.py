@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 import zipfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -251,12 +251,3 @@ class DnnMrftModel:
         p = self.probabilities(features)[0]
         order = np.argsort(p)[::-1][:top_k]
         return [(self._grid[i].copy(), float(p[i])) for i in order]
-
-
-@dataclass
-class TrainingSet:
-    """Features and labels simulated from the space (see train_dnn_mrft.py)."""
-
-    features: np.ndarray
-    labels: np.ndarray
-    params: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))

@@ -42,12 +42,6 @@ def frequency_response(omega_rad_s: np.ndarray, k_eq: np.ndarray | float, t1_s: 
     return k_eq * np.exp(-jw * tau_s) / (jw * (t1_s * jw + 1.0) * (t_prop_s * jw + 1.0))
 
 
-def phase_rad(omega_rad_s: np.ndarray | float, t1_s, t_prop_s, tau_s) -> np.ndarray:
-    """Unwrapped phase of eq 11 at omega (the integrator gives -pi/2)."""
-    w = np.asarray(omega_rad_s, dtype=float)
-    return -np.pi / 2 - np.arctan(t1_s * w) - np.arctan(t_prop_s * w) - tau_s * w
-
-
 def _expm_batch(m: np.ndarray, terms: int = 18) -> np.ndarray:
     """Matrix exponential of a batch (N, n, n) by scaling and squaring of the Taylor series."""
     norm = np.max(np.abs(m).sum(axis=2), axis=1).max()

@@ -8,7 +8,7 @@ restores the altitude controller.
 Where the relay runs (``relay_on_vehicle``):
 - False: the session's own :class:`MrftRelay` computes the command from each measurement; the loop
   then holds the transport delay to the vehicle and back.
-- True: the vehicle runs the relay (ControllerOverride MODE_MRFT, see ``vehicle_relay``); ``update``
+- True: the vehicle runs the relay (ControllerOverride MODE_MRFT, see ``hdi_detector.sim.vehicle_relay``); ``update``
   only records the measurement and checks the limits, and returns the request to (re-)send.
 Either way the input record comes from the vehicle's report of what it applied and when
 (``applied``, the control/override_applied echo), so the identified dead time is the plant's from

@@ -101,7 +101,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.model and (missing := cli.missing_path([args.model], 'model')):
         return cli.report(parser.prog, missing)
-    from hdi_detector.learning.artifact import ArtifactError, load_artifact
+    from hdi_detector.artifact.meta import ArtifactError
+    from hdi_detector.artifact.pt import load_artifact
     try:
         art = load_artifact(args.model or None)
     except ArtifactError as exc:

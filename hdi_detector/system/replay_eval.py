@@ -118,7 +118,7 @@ def _replay_worker(job: tuple) -> ReplayResult:
     """One bag in a worker process (loads the artifact itself; results come back pickled)."""
     import torch
     torch.set_num_threads(1)
-    from hdi_detector.learning.artifact import load_artifact
+    from hdi_detector.artifact.pt import load_artifact
     bag, model, n, g, startup_s, budget_s, rule = job
     art = load_artifact(model or None)
     gc.freeze()  # torch and the model are here for good: later collections need not walk them
@@ -200,7 +200,8 @@ def main(argv: list[str] | None = None) -> int:
         return cli.report(parser.prog, missing)
     import torch
     torch.set_num_threads(1)
-    from hdi_detector.learning.artifact import ArtifactError, load_artifact
+    from hdi_detector.artifact.meta import ArtifactError
+    from hdi_detector.artifact.pt import load_artifact
     from hdi_detector.learning.evaluation import metrics_markdown, write_report
 
     try:

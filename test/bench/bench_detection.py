@@ -85,7 +85,8 @@ def _fmt(s: dict[str, float], unit: str = 'us') -> str:
 
 def _architectures() -> list[tuple[str, dict]]:
     """(label, HdiLstm size) to benchmark: the shipped model's, HdiLstm's default, the paper's largest."""
-    from hdi_detector.learning.artifact import DEFAULT_ARTIFACT_PATH, ArtifactError, load_artifact
+    from hdi_detector.artifact.meta import DEFAULT_ARTIFACT_PATH, ArtifactError
+    from hdi_detector.artifact.pt import load_artifact
 
     archs = []
     try:
@@ -101,8 +102,8 @@ def _architectures() -> list[tuple[str, dict]]:
 
 
 def _bench_artifact(path: Path, arch: dict, seed: int = 0):
-    from hdi_detector.detection.synthetic import random_artifact
-    from hdi_detector.learning.artifact import load_artifact
+    from hdi_detector.testing.random_model import random_artifact
+    from hdi_detector.artifact.pt import load_artifact
 
     return load_artifact(random_artifact(path, np.random.default_rng(seed), feature_set=NAMES_SET,
                                          feature_rate_hz=RATE_HZ, model_id=f'bench-{arch["layers"]}x{arch["units"]}',
@@ -127,7 +128,8 @@ def bench_step(steps: int, window_steps: int, window_runs: int, pin: bool = Fals
     """Per-step cost of streaming vs recomputing the window, one core, one thread."""
     import torch
 
-    from hdi_detector.detection import StreamingDetector, WindowedDetector
+    from hdi_detector.detection import StreamingDetector
+    from hdi_detector.testing.windowed_detector import WindowedDetector
 
     where = _pin_one_core(pin)
     torch.set_num_threads(1)
@@ -278,7 +280,7 @@ def bench_e2e(mode: str, duration_s: float, warmup_s: float, artifact_path: str 
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import qos_profile_sensor_data
 
-    from hdi_detector.learning.artifact import load_artifact
+    from hdi_detector.artifact.pt import load_artifact
     from hdi_detector.ros_env import enforce_loopback, loopback_env
     from hdi_detector.system.processes import NodeSpec, ProcessGroup, wait_for
     from hdi_detector_msgs.msg import Detection, Features
@@ -521,7 +523,7 @@ def bench_confirmation(bags: list[str], ns: list[int]) -> dict:
     """Confirmation n against delay and wrong confirmations, shipped model, on the sample bags (figures for the
     choice of n; the bags are simulated flights and may share data with the model's training set)."""
     from hdi_detector.detection import class_interactions, confirmed_events
-    from hdi_detector.learning.artifact import load_artifact
+    from hdi_detector.artifact.pt import load_artifact
     from hdi_detector.pipeline import features_from_bag
 
     art = load_artifact(None)

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from hdi_detector.estimation import Estimator, madgwick_update_imu, quat_from_accel
-from hdi_detector.estimation.synthetic import synthetic_flight
+from hdi_detector.testing.synthetic_flight import synthetic_flight
 
 
 def _percentiles(ns: list[int]) -> tuple[float, float, float]:
@@ -236,7 +236,7 @@ def bench_node(seconds: float, label: str, argv: list[str]) -> float:
 
 def bench_accuracy(seeds: int) -> None:
     """Attitude/position/velocity RMS on the simulator's issue-4 conditions, mean and worst over seeds."""
-    from hdi_detector.estimation.evaluation import ACCURACY_SCENARIOS, flight_accuracy
+    from hdi_detector.testing.estimator_accuracy import ACCURACY_SCENARIOS, flight_accuracy
     from hdi_detector.sim import run_scenario
 
     print(f'Accuracy on the simulator (RMS after the first second; mean / worst over seeds 1..{seeds})')

@@ -9,7 +9,7 @@ What it does, in order (every platform flies its own MRFT-tuned altitude PD, as 
    constant x0.7 to x1.5, drag x0.7 to x1.4, inertia x0.7 to x1.5 of the mass-scaled one, thrust per z
    command x0.8 to x1.25), seeded.
 2. Identification: each platform's z channel is identified in process exactly as the node graph does it
-   (``sim_mrft.run_session_on_sim``: the relay on the vehicle, two experiments, 10 s, DNN-MRFT + time-domain
+   (``sim.mrft_flight.run_session_on_sim``: the relay on the vehicle, two experiments, 10 s, DNN-MRFT + time-domain
    fit), its PD tuned (``tune_pd``) and that PD flown from then on.
 3. Flights: ``generate.random_flight`` scenarios (pulls, twists, pushes, taps, slow moves, no payload release)
    on each platform: training/validation flights on the trained platform only (the generator's wind mix),
@@ -85,7 +85,7 @@ def identify_and_tune(platform, seed: int) -> dict:
     from hdi_detector.sysid.dnn_mrft import DnnMrftModel
     from hdi_detector.sysid.identify import identify
     from hdi_detector.sysid.mrft import MrftConfig
-    from hdi_detector.sysid.sim_mrft import run_session_on_sim
+    from hdi_detector.sim.mrft_flight import run_session_on_sim
     from hdi_detector.sim import z_channel_linearisation
     recs = run_session_on_sim(platform, MrftConfig(h=5.0, beta=-0.5, noise_band=0.0015),
                               MrftConfig(h=7.0, beta=-0.8, noise_band=0.0015), 10.0, np.random.default_rng(seed))
@@ -131,7 +131,7 @@ def flight_table(platform, scenario, seed: int):
     from hdi_detector.estimation import Estimator
     from hdi_detector.features.extractor import FeatureExtractor
     from hdi_detector.interactions import CLASS_NAMES
-    from hdi_detector.learning.dataset import FeatureTable
+    from hdi_detector.features.table import FeatureTable
     from hdi_detector.pipeline import BagStreams, cyclic_gc_paused, label_steps, run_streams
     from hdi_detector.sim import Simulator
     sim = Simulator(platform, scenario, np.random.default_rng(seed))
@@ -193,7 +193,7 @@ def norm_scales(norm: str, trained: dict, target: dict, table, hover_t: float) -
 
 def train_model(tables_train, tables_val, seed: int, epochs: int):
     """The shipped recipe on these flights; returns (TrainResult, confirmation n)."""
-    from hdi_detector.learning.artifact import load_artifact
+    from hdi_detector.artifact.pt import load_artifact
     from hdi_detector.learning.loo import fit_and_confirm
     from hdi_detector.learning.train import TrainConfig
     cfg = dict(load_artifact().meta.training['config'])
@@ -207,7 +207,7 @@ def cached_model(path: Path, train, val, seed: int, epochs: int):
     """train_model, kept as an artifact at ``path`` (a rerun evaluates the same network)."""
     from types import SimpleNamespace
 
-    from hdi_detector.learning.artifact import load_artifact, save_artifact
+    from hdi_detector.artifact.pt import load_artifact, save_artifact
     from hdi_detector.learning.train import TrainConfig
     if not path.exists():
         res, n = train_model(train, val, seed, epochs)
@@ -285,7 +285,7 @@ class Cache:
 
     def table(self, key: str, make):
         from hdi_detector.interactions import CLASS_NAMES
-        from hdi_detector.learning.dataset import FeatureTable
+        from hdi_detector.features.table import FeatureTable
         path = self.root / f'{key}.npz'
         if path.exists():
             z = np.load(path, allow_pickle=False)

@@ -54,7 +54,7 @@ def _node_dict(log: str, key: str) -> dict:
 def agreement(bag: Path) -> tuple[float, int, list[float]]:
     """(share of offline steps whose live class is the same, offline steps, stamps that differ or are missing)."""
     from hdi_detector.bag_io import read_bag
-    from hdi_detector.learning.artifact import load_artifact
+    from hdi_detector.artifact.pt import load_artifact
     from hdi_detector.system.replay_eval import replay_bag
 
     art = load_artifact()
@@ -92,7 +92,7 @@ def replay(out: Path, domain_id: int) -> dict:
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
 
-    from hdi_detector.learning.artifact import load_artifact
+    from hdi_detector.artifact.pt import load_artifact
     from hdi_detector.nodes.lockstep import Participant
     from hdi_detector.system.processes import NodeSpec, ProcessGroup
     from hdi_detector.system.replay_eval import replay_bag

@@ -97,7 +97,7 @@ def sender_main(port: int, rate_hz: float, n: int, start_delay_s: float, first_s
                 times_path: str = '') -> None:
     """Child process: HIGHRES_IMU at rate_hz, time_usec = CLOCK_MONOTONIC (us, system-wide on Linux),
     xacc = sequence number; heartbeats at 10 Hz. Writes the send times to times_path (.npy) when given."""
-    from hdi_detector.mavlink.peer import AutopilotPeer
+    from hdi_detector.testing.autopilot_peer import AutopilotPeer
     peer = AutopilotPeer(f'udpout:127.0.0.1:{port}')
     peer.heartbeat()
     time.sleep(start_delay_s)
@@ -216,7 +216,7 @@ def bench_node(rates_hz: list[float], duration_s: float, repeats: int) -> None:
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import Imu
 
-    from hdi_detector.mavlink.peer import AutopilotPeer
+    from hdi_detector.testing.autopilot_peer import AutopilotPeer
     from hdi_detector.system.processes import NodeSpec, ProcessGroup
 
     port = _free_udp_port()

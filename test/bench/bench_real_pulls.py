@@ -109,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
     from hdi_detector.detection import StreamingDetector
     from hdi_detector.interactions import Interaction
-    from hdi_detector.learning.artifact import load_artifact
+    from hdi_detector.artifact.pt import load_artifact
     art = load_artifact(args.model)
     rec = load_recording(args.recording)
     t, names, values = features_of_recording(rec, art.feature_set, art.feature_rate_hz, tuple(args.hover_s))

@@ -38,7 +38,7 @@ def measure(bags: list[str], stages: bool = True) -> dict:
     from hdi_detector.detection import StreamingDetector
     from hdi_detector.estimation import Estimator
     from hdi_detector.features.extractor import FeatureExtractor
-    from hdi_detector.learning.artifact import load_artifact
+    from hdi_detector.artifact.pt import load_artifact
     from hdi_detector.system.replay_eval import replay_bag
     art = load_artifact()
     n = art.meta.confirmation_steps

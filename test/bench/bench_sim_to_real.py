@@ -31,7 +31,7 @@ BANDS_HZ = ((0.0, 1.0), (1.0, 5.0), (5.0, 20.0), (20.0, 50.0))
 def with_relative(table, rate_hz: float):
     """The table plus the hover-relative columns (``trim.relative_columns``, the extractor's code)."""
     from hdi_detector.features.trim import relative_columns
-    from hdi_detector.learning.dataset import FeatureTable
+    from hdi_detector.features.table import FeatureTable
     cols = {n: table.values[:, i] for i, n in enumerate(table.names)}
     ez = cols.get('z_error_m')
     rel = relative_columns(table.t_s, cols['yaw_rad'], cols['motor_cw'], cols['motor_ccw'], cols['accel_norm_xy'],
@@ -102,8 +102,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     import torch
     torch.set_num_threads(1)
-    from hdi_detector.learning.artifact import load_artifact
-    from hdi_detector.learning.dataset import load_feature_csv
+    from hdi_detector.artifact.pt import load_artifact
+    from hdi_detector.features.table import load_feature_csv
     from hdi_detector.learning.evaluation import evaluate_flight, pooled
     from hdi_detector.learning.train import at_rate
     art = load_artifact(args.model)

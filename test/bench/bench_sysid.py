@@ -9,7 +9,7 @@ sysid_node runs): one continuous 10 s run, beta -0.5 with h for 5 s then beta -0
 identified by identify() (DNN-MRFT + harmonic refinement, then the time-domain output-error fit on
 the whole run). Then the project simulator (hdi_detector.sim, nonlinear thrust, 250 Hz mocap with its
 noise, the z command delay) on qdrone and qdrone_payload through the live pipeline in process (the
-relay on the vehicle, SysidSession; sysid.sim_mrft.run_session_on_sim), against its linearisation.
+relay on the vehicle, SysidSession; sim.mrft_flight.run_session_on_sim), against its linearisation.
 ``--dds``: the whole node graph over DDS (see bench_dds).
 
 Targets (issue 7): every parameter within 10 %, G within 5 %, from at most 10 s of oscillation.
@@ -143,7 +143,7 @@ def bench_linear(model: DnnMrftModel, n_plants: int, seed: int, noise: float) ->
 
 def bench_sim(model: DnnMrftModel, seeds: int, h: float) -> None:
     from hdi_detector.sim import load_platform, z_channel_linearisation
-    from hdi_detector.sysid.sim_mrft import run_session_on_sim
+    from hdi_detector.sim.mrft_flight import run_session_on_sim
 
     first = MrftConfig(h=h, beta=BETA, noise_band=0.0015)
     second = MrftConfig(h=h * H2_RATIO, beta=BETA_SECOND, noise_band=0.0015)
@@ -191,7 +191,7 @@ def bench_dds(platforms: list[str], rtf: float, runs: int, relay: str) -> None:
     import tempfile
 
     from hdi_detector.bag_io import read_bag
-    from hdi_detector.nodes.sysid_node import start_action
+    from hdi_detector.testing.flight_actions import start_action
     from hdi_detector.sim import load_platform, z_channel_linearisation
     from hdi_detector.system.demo import run_flight
 

@@ -27,7 +27,7 @@ WIND_BINS = ((0.0, 0.01, 'calm'), (0.01, 1.0, '0-1'), (1.0, 2.0, '1-2'), (2.0, 3
 
 def cached_features(bag: Path, rate_hz: float, cache: Path | None):
     """(FeatureTable of every feature, velocities (N, 3)) of one bag, from ``cache`` when there."""
-    from hdi_detector.learning.dataset import FeatureTable
+    from hdi_detector.features.table import FeatureTable
     from hdi_detector.pipeline import features_from_bag
     key = f'{bag.name}_all_{rate_hz:g}.npz'
     if cache is not None and (cache / key).exists():
@@ -189,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     import torch
     torch.set_num_threads(1)
-    from hdi_detector.learning.artifact import load_artifact
+    from hdi_detector.artifact.pt import load_artifact
     art = load_artifact(args.model or None)
     n = args.confirmation_steps or art.meta.confirmation_steps
     rules = args.rules.split(',')

@@ -34,7 +34,7 @@ def main(argv: list[str] | None = None) -> int:
     import torch
     torch.set_num_threads(1)
     from hdi_detector.detection.release_rule import GateParams
-    from hdi_detector.learning.artifact import load_artifact
+    from hdi_detector.artifact.pt import load_artifact
     art = load_artifact(args.model or None)
     n = art.meta.confirmation_steps
     man = json.loads((args.set / 'manifest.json').read_text())

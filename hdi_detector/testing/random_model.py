@@ -13,8 +13,9 @@ import torch
 
 from hdi_detector.features.definitions import FEATURE_SETS
 from hdi_detector.interactions import CLASS_NAMES
-from hdi_detector.learning.artifact import ArtifactMeta, save_artifact
-from hdi_detector.learning.model import HdiLstm
+from hdi_detector.artifact.meta import ArtifactMeta
+from hdi_detector.artifact.pt import save_artifact
+from hdi_detector.artifact.network import HdiLstm
 
 
 def random_model(n_features: int, n_classes: int, rng: np.random.Generator, layers: int = 1,

@@ -1,6 +1,6 @@
 """Reproducible training of the shipped DNN-MRFT classifier (hdi_detector/sysid/models/dnn_mrft_z.pt).
 
-    nice .venv/bin/python -m hdi_detector.sysid.train_dnn_mrft [--samples 12000] [--seed 0] [--out PATH]
+    nice .venv/bin/python tools/train_dnn_mrft.py [--samples 12000] [--seed 0] [--out PATH]
 
 1. Draw plants log-uniformly from the ParameterSpace ranges (K_eq = 1, h = 1: the shape is
    invariant to both), simulate a 10 s MRFT (beta fixed) of each, vectorised, at 500 Hz.
@@ -11,14 +11,17 @@
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from hdi_detector.sysid.dnn_mrft import DEFAULT_MODEL, N_CYCLE_POINTS, DnnMrftModel, ParameterSpace, cycle_features
-from hdi_detector.sysid.mrft import MrftConfig, simulate_mrft
-from hdi_detector.sysid.oscillation import measure_oscillation
+# Run from a checkout (``python tools/train_dnn_mrft.py``): the package beside this folder.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from hdi_detector.sysid.dnn_mrft import DEFAULT_MODEL, N_CYCLE_POINTS, DnnMrftModel, ParameterSpace, cycle_features  # noqa: E402
+from hdi_detector.sysid.mrft import MrftConfig, simulate_mrft  # noqa: E402
+from hdi_detector.sysid.oscillation import measure_oscillation  # noqa: E402
 
 DEFAULT_BETA = -0.5
 SIM_DT_S = 0.002

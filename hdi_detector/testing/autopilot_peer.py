@@ -7,7 +7,7 @@ Its conversions are the inverses of the bridge's (``frames``), so a round trip c
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -37,27 +37,6 @@ class TelemetryFrame:
     commands: NDArray[np.float64]          # u1..u4 in our numbering
     setpoint_position_m: NDArray[np.float64]
     setpoint_yaw_rad: float
-
-
-def analytic_frames(duration_s: float, rate_hz: float, boot_start_s: float = 100.0) -> Iterator[TelemetryFrame]:
-    """A smooth, physically consistent motion (circle + yaw sweep + small tilt), for tests and demos."""
-    n = int(round(duration_s * rate_hz))
-    w = 0.8  # rad/s of the circle
-    for k in range(n):
-        t = k / rate_hz
-        position = np.array([1.0 + 0.5 * math.sin(w * t), 2.0 + 0.5 * math.cos(w * t), 1.5 + 0.1 * math.sin(2 * t)])
-        velocity = np.array([0.5 * w * math.cos(w * t), -0.5 * w * math.sin(w * t), 0.2 * math.cos(2 * t)])
-        accel_world = np.array([-0.5 * w * w * math.sin(w * t), -0.5 * w * w * math.cos(w * t), -0.4 * math.sin(2 * t)])
-        roll, pitch, yaw = 0.1 * math.sin(t), 0.05 + 0.05 * math.cos(t), frames.wrap_angle_rad(0.3 * t + 0.2)
-        q = frames.q_wxyz_from_rpy(roll, pitch, yaw)
-        # specific force in the body frame: R^T (a - g), g = (0, 0, -9.81) in ENU
-        specific_world = accel_world + np.array([0.0, 0.0, GRAVITY_MPS2])
-        q_conj = q * np.array([1.0, -1.0, -1.0, -1.0])
-        accel_body = frames.rotate_vector(q_conj, specific_world)
-        gyro = np.array([0.1 * math.cos(t), -0.05 * math.sin(t), 0.3])  # approximately the Euler-rate map
-        commands = np.clip(0.55 + 0.05 * np.array([math.sin(t), math.cos(t), -math.sin(t), -math.cos(t)]), 0, 1)
-        yield TelemetryFrame(boot_start_s + t, position, velocity, q, gyro, accel_body, commands,
-                             np.array([1.0, 2.0, 1.5]), frames.wrap_angle_rad(0.3 * t + 0.2))
 
 
 class BufferLink:

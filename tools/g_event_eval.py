@@ -1,6 +1,6 @@
 """Event-level pull detection on qdrone_payload flights with and without the normalisation G (issue 7).
 
-    nice .venv/bin/python -m hdi_detector.sysid.g_event_eval [--model PATH] [--flights 8] [--seed 7]
+    nice .venv/bin/python tools/g_event_eval.py [--model PATH] [--flights 8] [--seed 7]
 
 Flights: ``generate.random_flight`` restricted to the qdrone_payload profile and without payload
 release (after a release the platform is no longer the identified one), simulated and written as
@@ -13,10 +13,14 @@ from __future__ import annotations
 
 import argparse
 import copy
+import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
+
+# Run from a checkout (``python tools/g_event_eval.py``): the package beside this folder.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
 def platform_flights(n: int, seed: int, out_dir: Path, profile: str = 'qdrone_payload') -> list[Path]:
@@ -114,8 +118,9 @@ def main() -> None:
     a = ap.parse_args()
     import torch
     torch.set_num_threads(1)
-    from hdi_detector.learning.artifact import load_artifact
-    from hdi_detector.sysid.normalisation_demo import run_demo
+    from normalisation_demo import run_demo  # tools/, first on the path of a script run from it
+
+    from hdi_detector.artifact.pt import load_artifact
 
     demo = run_demo(seed=0)
     if a.train_qdrone_only:
@@ -133,7 +138,7 @@ def main() -> None:
         q_bags = platform_flights(a.flights, a.seed + 1000, Path(d), 'qdrone')
         ref = float(np.median([hover_motor_level(features_from_bag(b, art.feature_set, art.feature_rate_hz))
                                for b in q_bags]))
-        res = {f'qdrone flights (trained platform), G = 1': evaluate_with_g(art, q_bags, {'': 1.0})['']}
+        res = {'qdrone flights (trained platform), G = 1': evaluate_with_g(art, q_bags, {'': 1.0})['']}
         bags = platform_flights(a.flights, a.seed, Path(d))
         res.update({f'payload, {k}': v for k, v in evaluate_with_g(art, bags, g_values).items()})
         res.update({f'payload + motor/hover, {k}': v

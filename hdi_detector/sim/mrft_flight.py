@@ -1,4 +1,4 @@
-"""MRFT on the project simulator's z channel (hdi_detector.sim), in process.
+"""MRFT on the project simulator's z channel, in process (the identification itself is ``hdi_detector.sysid``).
 
 The relay runs on every motion-capture sample as the node would: error = setpoint z - measured z,
 and its output replaces the altitude controller's z command through ``Simulator.set_override``
@@ -58,7 +58,7 @@ def run_session_on_sim(platform: str, first: MrftConfig, second: MrftConfig | No
     the vehicle's reports, the second experiment after half the run); returns the session's records."""
     from hdi_detector.sim import CHANNEL_Z, Simulator
     from hdi_detector.sysid.session import SessionLimits, SysidSession
-    from hdi_detector.sysid.vehicle_relay import VehicleRelay
+    from hdi_detector.sim.vehicle_relay import VehicleRelay
 
     sim = Simulator(platform, hover_scenario(settle_s + duration_s + 1.0, altitude_m), rng, record=False)
     session = SysidSession(first, SessionLimits(max_duration_s=duration_s, max_excursion_m=max_error_m),

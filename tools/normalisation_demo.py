@@ -1,6 +1,6 @@
 """The paper's Fig 8 on the simulator: the same pull on qdrone and qdrone_payload, z error scaled by G.
 
-    nice .venv/bin/python -m hdi_detector.sysid.normalisation_demo [--out fig8.png] [--seed 0]
+    nice .venv/bin/python tools/normalisation_demo.py [--out fig8.png] [--seed 0]
 
 1. Identify both platforms' z channels with MRFT + DNN-MRFT on the simulator (10 s each).
 2. Fly the same pull (4 N down, 1.4 s, 0.2 s ramps) on both; z error = setpoint - mocap z.
@@ -13,14 +13,17 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from hdi_detector.sysid.identify import IdentificationResult, identify
-from hdi_detector.sysid.mrft import MrftConfig
-from hdi_detector.sysid.tuning import PlatformParams, normalising_factor_g
+# Run from a checkout (``python tools/normalisation_demo.py``): the package beside this folder.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from hdi_detector.sysid.identify import IdentificationResult, identify  # noqa: E402
+from hdi_detector.sysid.mrft import MrftConfig  # noqa: E402
+from hdi_detector.sysid.tuning import PlatformParams, normalising_factor_g  # noqa: E402
 
 PULL = {'type': 'pull', 't_s': 2.0, 'duration_s': 1.4, 'ramp_s': 0.2, 'magnitude_n': 4.0}
 WINDOW_S = (1.8, 5.4)
@@ -87,8 +90,8 @@ def run_demo(seed: int = 0, sensor_noise: bool = False, h: float = 5.0, beta: fl
     where DNN-MRFT also tunes the controller) instead of the profile's gains.
     """
     from hdi_detector.sim import load_platform
+    from hdi_detector.sim.mrft_flight import run_mrft_on_sim
     from hdi_detector.sysid.dnn_mrft import DnnMrftModel
-    from hdi_detector.sysid.sim_mrft import run_mrft_on_sim
 
     model = DnnMrftModel.load()
     ident, params = {}, {}
