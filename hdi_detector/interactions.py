@@ -8,7 +8,16 @@ from __future__ import annotations
 from enum import IntEnum
 
 
-class Interaction(IntEnum):
+class LabelledIntEnum(IntEnum):
+    """An enum mirroring a message's integer constants, named in text by its lower-case ``label``."""
+
+    @property
+    def label(self) -> str:
+        """Lower-case name used in messages (``*_name`` fields), CSV columns (``label_<name>``) and artifacts."""
+        return self.name.lower()
+
+
+class Interaction(LabelledIntEnum):
     """What acts on the drone: nobody, a person's pull/twist/push, or wind."""
 
     NONE = 0
@@ -16,11 +25,6 @@ class Interaction(IntEnum):
     TWIST = 2
     PUSH = 3
     WIND = 4
-
-    @property
-    def label(self) -> str:
-        """Lower-case name used in messages, CSV columns (``label_<name>``) and artifacts."""
-        return self.name.lower()
 
     @classmethod
     def from_label(cls, name: str) -> 'Interaction':

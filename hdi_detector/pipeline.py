@@ -22,10 +22,11 @@ from pathlib import Path
 import numpy as np
 
 from hdi_detector import bag_io
-from hdi_detector.features.compute import yaw_from_q
+from hdi_detector.estimation.offline import SensorStreams
 from hdi_detector.features.extractor import DEFAULT_RATE_HZ, FeatureExtractor, FeatureStep
 from hdi_detector.interactions import CLASS_NAMES
 from hdi_detector.features.table import FeatureTable
+from hdi_detector.geometry import yaw_of_array
 
 IMU_TOPIC = 'imu/data_raw'
 MOCAP_TOPIC = 'mocap/pose'
@@ -42,15 +43,10 @@ _SETPOINT, _MOTORS, _MOCAP, _IMU = 0, 1, 2, 3
 
 
 @dataclass
-class BagStreams:
-    """The input columns of one bag (numpy, stamp seconds; quaternions [w, x, y, z])."""
+class BagStreams(SensorStreams):
+    """The input columns of one bag (numpy, stamp seconds; quaternions [w, x, y, z]): the sensor streams, then
+    setpoints, motor commands and (a labelled bag) labels."""
 
-    imu_stamp_s: np.ndarray
-    gyro_rps: np.ndarray
-    accel_mps2: np.ndarray
-    mocap_stamp_s: np.ndarray
-    mocap_position_m: np.ndarray
-    mocap_q_wxyz: np.ndarray
     setpoint_stamp_s: np.ndarray
     setpoint_position_m: np.ndarray
     setpoint_yaw_rad: np.ndarray
@@ -92,7 +88,7 @@ def read_streams(path: str | Path) -> BagStreams:
         mocap_stamp_s=mocap.stamp_s, mocap_position_m=_xyz(mocap, 'pose.position'),
         mocap_q_wxyz=_wxyz(mocap, 'pose.orientation'),
         setpoint_stamp_s=sp.stamp_s, setpoint_position_m=_xyz(sp, 'pose.position'),
-        setpoint_yaw_rad=yaw_from_q(_wxyz(sp, 'pose.orientation')),
+        setpoint_yaw_rad=yaw_of_array(_wxyz(sp, 'pose.orientation')),
         motors_stamp_s=mot.stamp_s, motors=np.asarray(mot['commands'], dtype=np.float64).reshape(-1, 4),
         label_stamp_s=lab.stamp_s if lab is not None else None,
         labels=np.asarray(lab['interaction'], dtype=np.int64) if lab is not None else None)

@@ -8,7 +8,8 @@ import pytest
 
 from hdi_detector.estimation import EVENT_REASONS, REJECTION_REASONS, Estimator, EstimatorOutput, EstimatorParams
 from hdi_detector.estimation.offline import estimate_arrays
-from hdi_detector.estimation.quaternion import euler_zyx_from_q, yaw_of
+from hdi_detector.estimation.quaternion import euler_zyx_from_q
+from hdi_detector.geometry import wrap_angle_array, yaw_of
 from hdi_detector.testing.synthetic_flight import synthetic_flight
 
 G = 9.81
@@ -211,7 +212,7 @@ def test_analytic_rotation_accuracy() -> None:
     assert len(out.stamp_s) == len(flight.imu_stamp_s) and sum(est.rejections.values()) == 0
     settled = out.stamp_s >= 1.0
     err = euler_zyx_from_q(out.q_wxyz) - flight.truth_rpy_rad
-    err[:, 2] = (err[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    err[:, 2] = wrap_angle_array(err[:, 2])
     rms_deg = np.degrees(np.sqrt(np.mean(err[settled] ** 2, axis=0)))
     assert rms_deg[0] < 1.5 and rms_deg[1] < 2.0  # the path's 0.4 m/s^2 accelerations bias Madgwick's tilt
     assert rms_deg[2] < 0.5

@@ -10,7 +10,8 @@ from ahrs.filters import Madgwick
 
 from hdi_detector.estimation import madgwick_update_imu, quat_from_accel
 from hdi_detector.estimation.madgwick import quat_from_euler_zyx
-from hdi_detector.estimation.quaternion import euler_zyx_from_q, rotate_about_world_z, yaw_of
+from hdi_detector.estimation.quaternion import euler_zyx_from_q, rotate_about_world_z
+from hdi_detector.geometry import yaw_of
 
 
 def _random_imu(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

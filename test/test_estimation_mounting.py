@@ -11,7 +11,7 @@ import pytest
 
 from hdi_detector.estimation import Estimator, EstimatorParams
 from hdi_detector.estimation.mounting import ImuMounting
-from hdi_detector.estimation.quaternion import yaw_of
+from hdi_detector.geometry import yaw_of
 
 # an upside-down flight controller turned 90 degrees (a common mistake, and a common real mount)
 MOUNT_RPY = (math.pi, 0.0, math.pi / 2)

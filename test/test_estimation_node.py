@@ -16,7 +16,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu
 
 from hdi_detector.estimation import EstimatorParams
-from hdi_detector.estimation.quaternion import yaw_of
+from hdi_detector.geometry import wrap_angle_array, yaw_of
 from hdi_detector.system.processes import NodeSpec, ProcessGroup
 
 N_IMU = 240
@@ -274,7 +274,7 @@ def test_node_on_live_simulator(rclpy_context, ros_env, tmp_path: Path) -> None:
                           m.pose.pose.orientation.z] for m in msgs])
 
     err = euler_zyx_from_q(quats(est[k] for k in common)) - euler_zyx_from_q(quats(truth[k] for k in common))
-    err[:, 2] = (err[:, 2] + math.pi) % (2 * math.pi) - math.pi
+    err[:, 2] = wrap_angle_array(err[:, 2])
     rms_deg = np.degrees(np.sqrt(np.mean(err ** 2, axis=0)))
     assert rms_deg[0] < 1.0 and rms_deg[1] < 1.0 and rms_deg[2] < 2.0, rms_deg
     pos_err = np.array([[est[k].pose.pose.position.z - truth[k].pose.pose.position.z] for k in common])

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import all as mavlink2
 
+from hdi_detector.geometry import yaw_of
 from hdi_detector.mavlink import frames
 from hdi_detector.mavlink.bridge import (BridgeConfig, ImuSample, LinkEvent, LinkState, MavlinkBridge, MotorSample,
                                          PoseSample, SetpointSample)
@@ -121,7 +122,7 @@ def test_scaled_imu_units_mg_and_mrad() -> None:
 def test_attitude_and_pose_in_enu() -> None:
     bridge, _ = _bridge()
     (att,) = _attitude(bridge, 1000, frames.q_wxyz_from_rpy(0.0, 0.0, 0.0))  # level, facing north
-    assert frames.yaw_from_q_wxyz(att.q_wxyz) == pytest.approx(math.pi / 2, abs=1e-6)
+    assert yaw_of(att.q_wxyz) == pytest.approx(math.pi / 2, abs=1e-6)
     np.testing.assert_allclose(att.angular_velocity_rps, [0.1, -0.2, -0.3], rtol=1e-6)
     (pose,) = bridge.handle(_wire(_encoder().local_position_ned_encode(1010, 1.0, 2.0, -3.0, 0.1, 0.2, -0.5)), RX_S)
     assert isinstance(pose, PoseSample)
@@ -507,7 +508,7 @@ def test_simulated_flight_through_the_bridge_feeds_the_estimator_consistently() 
     assert bridge.counters['rejected'] == 0
     assert last is not None and last.stamp_s == pytest.approx(50.0 + log.imu.stamp_s[-1] + 1000.0)
     true_q = log.truth.q_wxyz[-1]
-    assert frames.yaw_from_q_wxyz(last.q_wxyz) == pytest.approx(frames.yaw_from_q_wxyz(true_q), abs=0.03)
+    assert yaw_of(last.q_wxyz) == pytest.approx(yaw_of(true_q), abs=0.03)
     np.testing.assert_allclose(last.position_m, log.truth.position_m[-1], atol=0.03)
     tilt = np.degrees(np.arccos(min(1.0, abs(float(np.dot(last.q_wxyz, true_q))))) * 2)
     assert tilt < 2.0  # the whole attitude, not just yaw, agrees with the truth

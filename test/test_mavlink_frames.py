@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from hdi_detector.geometry import wrap_angle, yaw_of
 from hdi_detector.mavlink import frames
 
 
@@ -37,7 +38,7 @@ def test_vectors_known_values() -> None:
 
 def test_level_vehicle_facing_north() -> None:
     q_enu = frames.q_ned_frd_to_enu_flu([1.0, 0.0, 0.0, 0.0])  # NED yaw 0 = facing north
-    assert frames.yaw_from_q_wxyz(q_enu) == pytest.approx(math.pi / 2)  # ENU: north is +90 deg from east
+    assert yaw_of(q_enu) == pytest.approx(math.pi / 2)  # ENU: north is +90 deg from east
     np.testing.assert_allclose(q_enu, [math.sqrt(0.5), 0.0, 0.0, math.sqrt(0.5)], atol=1e-12)
     np.testing.assert_allclose(frames.rotate_vector(q_enu, [1.0, 0.0, 0.0]), [0.0, 1.0, 0.0], atol=1e-12)
 
@@ -47,8 +48,8 @@ def test_yaw_only_attitudes(yaw_ned_deg: float) -> None:
     yaw_ned = math.radians(yaw_ned_deg)
     q_enu = frames.q_ned_frd_to_enu_flu(frames.q_wxyz_from_rpy(0.0, 0.0, yaw_ned))
     expected = frames.yaw_ned_to_enu(yaw_ned)
-    assert frames.wrap_angle_rad(frames.yaw_from_q_wxyz(q_enu) - expected) == pytest.approx(0.0, abs=1e-12)
-    assert frames.yaw_enu_to_ned(expected) == pytest.approx(frames.wrap_angle_rad(yaw_ned), abs=1e-12)
+    assert wrap_angle(yaw_of(q_enu) - expected) == pytest.approx(0.0, abs=1e-12)
+    assert frames.yaw_enu_to_ned(expected) == pytest.approx(wrap_angle(yaw_ned), abs=1e-12)
 
 
 def test_pitch_up_facing_north() -> None:
@@ -66,7 +67,7 @@ def test_roll_right_facing_east() -> None:
     q_enu = frames.q_ned_frd_to_enu_flu(frames.q_wxyz_from_rpy(0.2, 0.0, math.pi / 2))
     np.testing.assert_allclose(frames.rotate_vector(q_enu, [0.0, 1.0, 0.0]), [0.0, math.cos(0.2), math.sin(0.2)],
                                atol=1e-12)
-    assert frames.yaw_from_q_wxyz(q_enu) == pytest.approx(0.0, abs=1e-12)  # facing east = ENU yaw 0
+    assert yaw_of(q_enu) == pytest.approx(0.0, abs=1e-12)  # facing east = ENU yaw 0
 
 
 def test_attitude_conversion_commutes_with_vector_conversion() -> None:

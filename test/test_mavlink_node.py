@@ -19,7 +19,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import Imu
 
-from hdi_detector.mavlink import frames
+from hdi_detector.geometry import yaw_of
 from hdi_detector.testing.autopilot_peer import AutopilotPeer, flight_log_schedule, send_scheduled
 from hdi_detector.sim import load_scenario, run_scenario
 from hdi_detector.system.processes import NodeSpec, ProcessGroup, executable
@@ -198,7 +198,7 @@ def test_bridge_node_streams_a_simulated_px4_flight(rclpy_context, bridge_proces
             assert (msg.pose.position.x, msg.pose.position.y) == pytest.approx((0.0, 0.0), abs=1e-6)
             assert msg.pose.position.z == pytest.approx(1.0, abs=1e-6)
             o = msg.pose.orientation
-            assert frames.yaw_from_q_wxyz([o.w, o.x, o.y, o.z]) == pytest.approx(0.0, abs=1e-6)
+            assert yaw_of([o.w, o.x, o.y, o.z]) == pytest.approx(0.0, abs=1e-6)
 
         # ---- mocap forwarding: mocap/external_pose (ENU) -> ATT_POS_MOCAP (NED) at the peer
         ext = PoseStamped()

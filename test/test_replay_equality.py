@@ -22,6 +22,7 @@ from hdi_detector.cdr_columns import decode_columns
 from hdi_detector.detection import StreamingDetector
 from hdi_detector.estimation import Estimator
 from hdi_detector.features.extractor import FeatureExtractor
+from hdi_detector.geometry import yaw_of
 from hdi_detector.artifact.pt import load_artifact
 from hdi_detector.pipeline import IMU_TOPIC, LABEL_TOPIC, MOCAP_TOPIC, MOTORS_TOPIC, SETPOINT_TOPIC, label_steps
 from hdi_detector.system.replay_eval import replay_bag
@@ -83,7 +84,7 @@ def reference_replay(bag: Path, artifact):
             ex.update_motors(t, list(msg.commands))
         else:
             p, q = msg.pose.position, msg.pose.orientation
-            yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))  # as feature_node
+            yaw = yaw_of((q.w, q.x, q.y, q.z))  # as feature_node
             ex.update_setpoint(t, (p.x, p.y, p.z), yaw)
     det = StreamingDetector(artifact, artifact.meta.confirmation_steps, 0.1, release_rule='auto')  # the node's default
     detections = [det.step(s.stamp_s, s.names, s.values) for s in steps]

@@ -7,15 +7,11 @@ import numpy as np
 import pytest
 
 from hdi_detector.interactions import Interaction
+from hdi_detector.geometry import yaw_of_array
 from hdi_detector.sim import (CHANNEL_Z, GRAVITY_MPS2, ConfigError, Simulator, interaction_at, load_platform,
                               load_scenario, run_scenario, z_channel_linearisation)
 
 QUIET = {'sensor_noise': False, 'ideal_vehicle': True}   # no sensor noise, no trim imperfections
-
-
-def yaw_of(q: np.ndarray) -> np.ndarray:
-    """Yaw [rad] of q_wxyz rows."""
-    return np.arctan2(2 * (q[:, 0] * q[:, 3] + q[:, 1] * q[:, 2]), 1 - 2 * (q[:, 2] ** 2 + q[:, 3] ** 2))
 
 
 def test_hover_equilibrium_thrust_equals_weight_no_drift():
@@ -81,7 +77,7 @@ def test_pull_4n_gives_z_error_of_expected_sign_and_size():
 def test_twist_gives_yaw_error():
     log = run_scenario({'duration_s': 5.0, **QUIET,
                         'events': [{'type': 'twist', 't_s': 1.0, 'duration_s': 1.5, 'torque_nm': 0.08}]}, seed=0)
-    yaw = yaw_of(log.truth.q_wxyz)
+    yaw = yaw_of_array(log.truth.q_wxyz)
     assert 0.1 < np.max(yaw) < 0.8          # turned by the person (positive torque -> positive yaw)
     assert abs(yaw[-1]) < 0.05              # and back to the setpoint after the release
     assert np.all(log.label.interaction[(log.label.stamp_s >= 1.0) & (log.label.stamp_s < 2.5)] == Interaction.TWIST)
@@ -170,7 +166,7 @@ def test_integrator_step_converged_at_1khz():
     assert np.array_equal(a.truth.stamp_s, b.truth.stamp_s)
     peak = np.max(np.abs(a.truth.position_m[:, 2] - 1.0))
     assert np.max(np.abs(a.truth.position_m - b.truth.position_m)) < 0.01 * peak
-    assert np.max(np.abs(yaw_of(a.truth.q_wxyz) - yaw_of(b.truth.q_wxyz))) < 0.01 * np.max(yaw_of(a.truth.q_wxyz))
+    assert np.max(np.abs(yaw_of_array(a.truth.q_wxyz) - yaw_of_array(b.truth.q_wxyz))) < 0.01 * np.max(yaw_of_array(a.truth.q_wxyz))
 
 
 def test_determinism_same_seed_identical_arrays():

@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from hdi_detector.geometry import yaw_of_array
 from hdi_detector.sim import GRAVITY_MPS2, Simulator, load_platform, run_scenario
 from hdi_detector.sim.disturbances import dryden_defaults, w20_of
 from hdi_detector.sim.draw import RANGES, random_flight, ranges_with
@@ -76,7 +77,7 @@ def test_yaw_trim_gives_a_constant_split_and_yaw_error():
     uy = p.yaw_trim_torque_nm / (8.0 * p.max_thrust_per_motor_n * uc * p.yaw_torque_per_thrust_m)
     assert split == pytest.approx(2.0 * uy, rel=0.05)
     q = log.truth.q_wxyz[log.truth.stamp_s > 4.0]
-    yaw = np.arctan2(2 * (q[:, 0] * q[:, 3] + q[:, 1] * q[:, 2]), 1 - 2 * (q[:, 2] ** 2 + q[:, 3] ** 2))
+    yaw = yaw_of_array(q)
     assert np.mean(yaw) == pytest.approx(uy / p.controller.kp_yaw, rel=0.1)   # yaw error = -yaw (setpoint 0)
     assert 0.03 < 2.0 * uy < 0.05                                              # the real 0.035 to 0.048
     ideal = run_scenario({'duration_s': 2.0, **QUIET}, seed=0)

@@ -27,7 +27,8 @@ import numpy as np
 
 from hdi_detector.estimation.madgwick import QuatTuple, madgwick_update_imu, quat_from_accel
 from hdi_detector.estimation.position_filter import PositionFilter
-from hdi_detector.estimation.quaternion import rotate_about_world_z, wrap_angle, yaw_of
+from hdi_detector.estimation.quaternion import rotate_about_world_z
+from hdi_detector.geometry import GRAVITY_MPS2, wrap_angle, yaw_of
 
 # Reasons a sample is rejected (dropped, state untouched).
 IMU_NONFINITE = 'imu_nonfinite'
@@ -76,13 +77,13 @@ class EstimatorParams:
     beta: float = _param(0.033, 1e-4, 10.0, (
         'Madgwick gain [rad/s], the gradient-step rate. Madgwick suggests sqrt(3/4) * gyro error; 0.033 (the ahrs '
         'default) keeps the hover tilt error small and rejects the short linear accelerations of touches and wind.'))
-    gravity_mps2: float = _param(9.81, 9.0, 10.5, 'Gravity removed from the world-frame acceleration [m/s^2].')
-    accel_min_mps2: float = _param(0.3 * 9.81, 0.0, 9.81, (
+    gravity_mps2: float = _param(GRAVITY_MPS2, 9.0, 10.5, 'Gravity removed from the world-frame acceleration [m/s^2].')
+    accel_min_mps2: float = _param(0.3 * GRAVITY_MPS2, 0.0, GRAVITY_MPS2, (
         'Below this specific-force norm [m/s^2] (free fall, a dead sensor) the accelerometer correction is skipped '
         'and the gyro alone is integrated.'))
-    accel_max_correction_mps2: float = _param(3.0 * 9.81, 9.81, 400.0, (
+    accel_max_correction_mps2: float = _param(3.0 * GRAVITY_MPS2, GRAVITY_MPS2, 400.0, (
         'Above this norm [m/s^2] (impacts) the accelerometer says little about gravity: correction skipped.'))
-    accel_max_mps2: float = _param(32.0 * 9.81, 9.81, 1000.0, (
+    accel_max_mps2: float = _param(32.0 * GRAVITY_MPS2, GRAVITY_MPS2, 1000.0, (
         'Samples beyond any accelerometer range [m/s^2] (+-16 g on the BMI160, with margin) are rejected as corrupt.'))
     gyro_max_rps: float = _param(50.0, 1.0, 200.0, (
         'Samples beyond any gyro range [rad/s] (2000 deg/s = 34.9 rad/s, with margin) are rejected as corrupt.'))

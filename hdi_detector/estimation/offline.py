@@ -9,6 +9,19 @@ from hdi_detector.estimation.estimator import Estimator, EstimatorParams
 
 
 @dataclass
+class SensorStreams:
+    """IMU and motion-capture columns, the estimator's inputs (stamp seconds; quaternions [w, x, y, z], body FLU
+    -> world ENU): what a bag (``pipeline.BagStreams``) and a synthetic test flight both carry."""
+
+    imu_stamp_s: np.ndarray
+    gyro_rps: np.ndarray
+    accel_mps2: np.ndarray
+    mocap_stamp_s: np.ndarray
+    mocap_position_m: np.ndarray
+    mocap_q_wxyz: np.ndarray
+
+
+@dataclass
 class EstimateArrays:
     """Estimator outputs stacked over the accepted IMU samples (frames and order as ``EstimatorOutput``)."""
 

@@ -1,5 +1,7 @@
 """Small scalar quaternion helpers for the estimator (quaternions as [w, x, y, z], body FLU -> world ENU).
 
+Yaw and angle wrap, which every layer uses, are ``hdi_detector.geometry``.
+
 Scalar on purpose: they run once per 1 kHz IMU sample, where numpy call overhead costs more than the arithmetic.
 """
 from __future__ import annotations
@@ -9,19 +11,6 @@ import math
 import numpy as np
 
 from hdi_detector.estimation.madgwick import QuatTuple
-
-TWO_PI = 2.0 * math.pi
-
-
-def wrap_angle(angle_rad: float) -> float:
-    """Wrap an angle to [-pi, pi)."""
-    return (angle_rad + math.pi) % TWO_PI - math.pi
-
-
-def yaw_of(q: QuatTuple) -> float:
-    """ZYX yaw [rad] of q [w, x, y, z]: heading of the body x axis in the world ENU xy-plane (0 = east)."""
-    qw, qx, qy, qz = q
-    return math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
 
 
 def rotate_about_world_z(q: QuatTuple, angle_rad: float) -> QuatTuple:

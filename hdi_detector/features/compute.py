@@ -11,14 +11,10 @@ import numpy as np
 
 from hdi_detector.features.definitions import (ACCEL_NORM_XY, ACCEL_TILT_ANGLE, BASE_FEATURES, MOTOR_CCW, MOTOR_CW,
                                                TILT_NORM, YAW_ERROR, Z_ERROR)
+from hdi_detector.geometry import wrap_angle, wrap_angle_array, yaw_of, yaw_of_array
 
 # step_feature_values returns its values in this order.
 assert BASE_FEATURES == (ACCEL_NORM_XY, TILT_NORM, ACCEL_TILT_ANGLE, YAW_ERROR, MOTOR_CW, MOTOR_CCW, Z_ERROR)
-
-
-def wrap_pi(angle_rad: np.ndarray) -> np.ndarray:
-    """Wrap angles into [-pi, pi)."""
-    return (np.asarray(angle_rad) + np.pi) % (2.0 * np.pi) - np.pi
 
 
 def world_z_in_body(q_wxyz: np.ndarray) -> np.ndarray:
@@ -28,13 +24,6 @@ def world_z_in_body(q_wxyz: np.ndarray) -> np.ndarray:
     w, x, y, z = q.T
     # R^T e_z = [R20, R21, R22]
     return np.stack([2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)], axis=1)
-
-
-def yaw_from_q(q_wxyz: np.ndarray) -> np.ndarray:
-    """ZYX yaw [rad] of body->world quaternions (N,)."""
-    q = np.atleast_2d(np.asarray(q_wxyz, dtype=np.float64))
-    w, x, y, z = q.T
-    return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
 def compute_features(accel_world_mps2: np.ndarray, q_wxyz: np.ndarray, position_m: np.ndarray,
@@ -56,12 +45,12 @@ def compute_features(accel_world_mps2: np.ndarray, q_wxyz: np.ndarray, position_
     p = np.atleast_2d(np.asarray(position_m, dtype=np.float64))
     sp = np.atleast_2d(np.asarray(setpoint_position_m, dtype=np.float64))
     u = np.atleast_2d(np.asarray(commands, dtype=np.float64))
-    angle = np.abs(wrap_pi(np.arctan2(a[:, 1], a[:, 0]) - np.arctan2(eta[:, 1], eta[:, 0])))
+    angle = np.abs(wrap_angle_array(np.arctan2(a[:, 1], a[:, 0]) - np.arctan2(eta[:, 1], eta[:, 0])))
     out = {
         ACCEL_NORM_XY: np.hypot(a[:, 0], a[:, 1]),
         TILT_NORM: np.hypot(eta[:, 0], eta[:, 1]),
-        ACCEL_TILT_ANGLE: np.minimum(angle, np.pi),  # wrap_pi can give exactly -pi -> pi
-        YAW_ERROR: wrap_pi(np.asarray(setpoint_yaw_rad, dtype=np.float64) - yaw_from_q(q_wxyz)),
+        ACCEL_TILT_ANGLE: np.minimum(angle, np.pi),  # the wrap can give exactly -pi -> pi
+        YAW_ERROR: wrap_angle_array(np.asarray(setpoint_yaw_rad, dtype=np.float64) - yaw_of_array(q_wxyz)),
         MOTOR_CW: 0.5 * (u[:, 0] + u[:, 2]),
         MOTOR_CCW: 0.5 * (u[:, 1] + u[:, 3]),
         Z_ERROR: (sp[:, 2] - p[:, 2]) * float(normalisation_g),
@@ -81,9 +70,8 @@ def step_feature_values(accel_world_mps2, q_wxyz, position_m, setpoint_position_
     w, x, y, z = w * inv, x * inv, y * inv, z * inv
     ex, ey = 2.0 * (x * z - w * y), 2.0 * (y * z + w * x)
     d = math.atan2(ay, ax) - math.atan2(ey, ex)
-    d = abs((d + math.pi) % (2.0 * math.pi) - math.pi)
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    e_yaw = (float(setpoint_yaw_rad) - yaw + math.pi) % (2.0 * math.pi) - math.pi
+    d = abs(wrap_angle(d))
+    e_yaw = wrap_angle(float(setpoint_yaw_rad) - yaw_of((w, x, y, z)))
     return (math.hypot(ax, ay),                                    # accel_norm_xy
             math.hypot(ex, ey),                                    # tilt_norm
             min(d, math.pi),                                       # accel_tilt_angle_rad

@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-GRAVITY_MPS2 = 9.80665
+from hdi_detector.geometry import STANDARD_GRAVITY_MPS2, wrap_angle
 
 
 @dataclass(frozen=True)
@@ -112,7 +112,7 @@ class DerivedFeatures:
             a = 1.0 if self._q_lag is None else min(1.0, dt / (p.motor_lag_s + dt))
             self._q_lag = q if self._q_lag is None else self._q_lag + a * (q - self._q_lag)
             trim_q = self.thrust.value if self.thrust.value is not None else self._q_lag
-            raw = GRAVITY_MPS2 * (self._q_lag / trim_q - 1.0) - accel_z_mps2 if trim_q > 1e-6 else 0.0
+            raw = STANDARD_GRAVITY_MPS2 * (self._q_lag / trim_q - 1.0) - accel_z_mps2 if trim_q > 1e-6 else 0.0
             b = min(1.0, dt / (p.smooth_s + dt))
             self._pull += b * (raw - self._pull)
             pull = self._pull
@@ -125,7 +125,7 @@ class DerivedFeatures:
         ccw_t = self.ccw.update(stamp_s, motor_ccw, dt, quiet)
         if accel_z_mps2 is not None:
             self.thrust.update(stamp_s, self._q_lag, dt, quiet)
-        yaw_rel = (yaw_error_rad - yaw_t + math.pi) % (2.0 * math.pi) - math.pi
+        yaw_rel = wrap_angle(yaw_error_rad - yaw_t)
         return (yaw_rel, motor_cw - cw_t, motor_ccw - ccw_t,
                 math.nan if accel_z_mps2 is None else float(accel_z_mps2), pull)
 

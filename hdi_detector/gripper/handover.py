@@ -25,14 +25,13 @@ import math
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from enum import IntEnum
 
 from hdi_detector.gripper.backend import GripperStatus, ServoCommand
-from hdi_detector.interactions import Interaction
+from hdi_detector.interactions import Interaction, LabelledIntEnum
 
 
-class HandoverState(IntEnum):
-    """Values equal the ``hdi_detector_msgs/GripperState`` constants."""
+class HandoverState(LabelledIntEnum):
+    """Values equal the ``hdi_detector_msgs/GripperState`` constants; ``label`` as ``GripperState.state_name``."""
 
     CARRYING = 0
     HOLDING = 1
@@ -40,11 +39,6 @@ class HandoverState(IntEnum):
     RELEASED = 3
     EMPTY = 4
     FAULT = 5
-
-    @property
-    def label(self) -> str:
-        """Lower-case name as in ``GripperState.state_name``."""
-        return self.name.lower()
 
 
 class Refusal:

@@ -31,6 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pymavlink.dialects.v20 import all as mavlink2
 
+from hdi_detector.geometry import STANDARD_GRAVITY_MPS2, yaw_of
 from hdi_detector.mavlink import frames
 from hdi_detector.mavlink.connection import ConnectionSpec, open_connection, parse_connection
 from hdi_detector.input_checks import Limits, check_vector
@@ -39,7 +40,6 @@ from hdi_detector.mavlink.time_sync import AutopilotClock, MonotonicStamps
 
 _LOG = logging.getLogger(__name__)
 
-GRAVITY_MPS2 = 9.80665
 MAV_TYPE_GCS = 6
 MAV_TYPE_ONBOARD_CONTROLLER = 18
 MAV_AUTOPILOT_INVALID = 8
@@ -465,7 +465,7 @@ class MavlinkBridge:
         if self.config.imu_source == 'highres' or (self.config.imu_source == 'auto' and self._highres_seen):
             return self._skip('imu_not_selected')
         # SCALED_IMU units: acceleration in mG (milli standard gravity), angular rate in mrad/s.
-        accel_frd = np.array([msg.xacc, msg.yacc, msg.zacc], dtype=float) * (GRAVITY_MPS2 * 1e-3)
+        accel_frd = np.array([msg.xacc, msg.yacc, msg.zacc], dtype=float) * (STANDARD_GRAVITY_MPS2 * 1e-3)
         gyro_frd = np.array([msg.xgyro, msg.ygyro, msg.zgyro], dtype=float) * 1e-3
         if self._imu_implausible(accel_frd.tolist(), gyro_frd.tolist()):
             return self._reject('imu_out_of_range')
@@ -545,7 +545,7 @@ class MavlinkBridge:
         if mask & _YAW_IGNORE or not math.isfinite(msg.yaw):
             if self._attitude is None:
                 return self._reject('setpoint_no_yaw')
-            yaw_enu = frames.yaw_from_q_wxyz(self._attitude[1])  # hold the current heading
+            yaw_enu = yaw_of(self._attitude[1])  # hold the current heading
         else:
             yaw_enu = frames.yaw_ned_to_enu(float(msg.yaw))
         stamp = self._stream_stamp('setpoint', msg.time_boot_ms * 1e-3,

@@ -25,6 +25,8 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from hdi_detector.geometry import wrap_angle
+
 _S = math.sqrt(0.5)
 #: NED -> ENU static rotation, [w, x, y, z] (MAVROS NED_ENU_Q = rpy(pi, 0, pi/2)).
 NED_ENU_Q_WXYZ: NDArray[np.float64] = np.array([0.0, _S, _S, 0.0])
@@ -117,25 +119,14 @@ def q_enu_flu_to_ned_frd(q_enu_flu_wxyz: ArrayLike) -> NDArray[np.float64]:
     return _swap_attitude(q_enu_flu_wxyz)
 
 
-def wrap_angle_rad(angle_rad: float) -> float:
-    """Wrap an angle to [-pi, pi)."""
-    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
-
-
 def yaw_ned_to_enu(yaw_ned_rad: float) -> float:
     """Heading NED (0 = north, positive clockwise seen from above) -> ENU yaw (0 = east, counter-clockwise)."""
-    return wrap_angle_rad(math.pi / 2.0 - yaw_ned_rad)
+    return wrap_angle(math.pi / 2.0 - yaw_ned_rad)
 
 
 def yaw_enu_to_ned(yaw_enu_rad: float) -> float:
     """ENU yaw -> NED heading (the same map: it is an involution)."""
-    return wrap_angle_rad(math.pi / 2.0 - yaw_enu_rad)
-
-
-def yaw_from_q_wxyz(q_wxyz: ArrayLike) -> float:
-    """Yaw (z-y-x Euler angle) of a [w, x, y, z] quaternion, in its own world frame."""
-    w, x, y, z = (float(c) for c in np.asarray(q_wxyz, dtype=float))
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return wrap_angle(math.pi / 2.0 - yaw_enu_rad)
 
 
 def q_wxyz_from_yaw(yaw_rad: float) -> NDArray[np.float64]:

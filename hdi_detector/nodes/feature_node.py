@@ -46,6 +46,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_
 
 from hdi_detector.artifact.meta import read_header
 from hdi_detector.frames import ODOM_FRAME
+from hdi_detector.geometry import yaw_of
 from hdi_detector.health import RateCheck
 from hdi_detector.nodes.diagnostics import Diagnostics
 from hdi_detector.nodes.node_main import run_node
@@ -70,11 +71,6 @@ def _double(description: str, lo: float, hi: float) -> ParameterDescriptor:
 
 def _stamp_s(header) -> float:
     return header.stamp.sec + header.stamp.nanosec * 1e-9
-
-
-def _yaw_from_ros_q(q) -> float:
-    """ZYX yaw of a ROS (x, y, z, w) quaternion."""
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
 
 
 class FeatureNode(Node):
@@ -211,7 +207,7 @@ class FeatureNode(Node):
         if not self._accept('setpoint', stamp_s, check_vector((p.x, p.y, p.z), self._limits.position_abs_m)
                             or check_vector((q.x, q.y, q.z, q.w), 2.0)):
             return
-        if not self._extractor.update_setpoint(stamp_s, (p.x, p.y, p.z), _yaw_from_ros_q(q)):
+        if not self._extractor.update_setpoint(stamp_s, (p.x, p.y, p.z), yaw_of((q.w, q.x, q.y, q.z))):
             self._warn()
 
     def _on_motors(self, msg: MotorCommands) -> None:

@@ -29,9 +29,9 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from hdi_detector.geometry import GRAVITY_MPS2  # 9.81, the model gravity (see geometry)
 from hdi_detector.sim.config import ConfigError, build, read_mapping, require
 
-GRAVITY_MPS2 = 9.81
 PROFILE_DIR = Path(__file__).resolve().parent / 'profiles'
 
 Vec3 = tuple[float, float, float]

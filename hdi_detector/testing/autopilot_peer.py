@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from hdi_detector.geometry import STANDARD_GRAVITY_MPS2
 from hdi_detector.mavlink import frames
 from hdi_detector.mavlink.connection import open_connection, parse_connection
 from hdi_detector.mavlink.motors import MotorMapping
@@ -21,7 +22,6 @@ from hdi_detector.mavlink.motors import MotorMapping
 MAV_TYPE_QUADROTOR = 2
 MAV_AUTOPILOT_PX4 = 12
 MAV_STATE_ACTIVE = 4
-GRAVITY_MPS2 = 9.80665
 
 
 @dataclass(frozen=True)
@@ -96,7 +96,7 @@ class AutopilotPeer:
         g = frames.flu_to_frd(gyro_flu_rps)
         a = frames.flu_to_frd(accel_flu_mps2)
         if scaled:
-            ai = [int(round(v / GRAVITY_MPS2 * 1e3)) for v in a]
+            ai = [int(round(v / STANDARD_GRAVITY_MPS2 * 1e3)) for v in a]
             gi = [int(round(v * 1e3)) for v in g]
             self.mav.scaled_imu_send(int(round(boot_s * 1e3)), *ai, *gi, 0, 0, 0, 2500)
         else:

@@ -1,7 +1,6 @@
 """Estimator accuracy against simulator ground truth (used by the accuracy tests and the benchmark's table)."""
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -9,6 +8,7 @@ import numpy as np
 from hdi_detector.estimation.estimator import Estimator, EstimatorParams
 from hdi_detector.estimation.offline import EstimateArrays, estimate_arrays
 from hdi_detector.estimation.quaternion import euler_zyx_from_q
+from hdi_detector.geometry import wrap_angle_array
 
 # The issue-4 conditions: hover, a pull, a twist, a push, 3 m/s wind (Dryden gusts on), and hover through mocap
 # dropouts (two 50 ms dropouts per second on average).
@@ -53,7 +53,7 @@ def flight_accuracy(log, params: EstimatorParams | None = None) -> Accuracy:
     idx = np.searchsorted(out.stamp_s, truth.stamp_s).clip(0, max(len(out.stamp_s) - 1, 0))
     ok = (np.abs(out.stamp_s[idx] - truth.stamp_s) < 1e-6) & (truth.stamp_s >= SETTLE_S)
     err = euler_zyx_from_q(out.q_wxyz[idx[ok]]) - euler_zyx_from_q(truth.q_wxyz[ok])
-    err[:, 2] = (err[:, 2] + math.pi) % (2 * math.pi) - math.pi
+    err[:, 2] = wrap_angle_array(err[:, 2])
     return Accuracy(
         rpy_rms_deg=np.degrees(np.sqrt(np.mean(err ** 2, axis=0))),
         position_rms_m=float(np.sqrt(np.mean((out.position_m[idx[ok]] - truth.position_m[ok]) ** 2))),

@@ -10,19 +10,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-GRAVITY_MPS2 = 9.81
+from hdi_detector.estimation.offline import SensorStreams
+from hdi_detector.geometry import GRAVITY_MPS2
 
 
 @dataclass
-class SyntheticFlight:
+class SyntheticFlight(SensorStreams):
     """IMU and mocap streams with their ground truth (quaternions [w, x, y, z], body FLU -> world ENU)."""
 
-    imu_stamp_s: np.ndarray
-    gyro_rps: np.ndarray
-    accel_mps2: np.ndarray
-    mocap_stamp_s: np.ndarray
-    mocap_position_m: np.ndarray
-    mocap_q_wxyz: np.ndarray
     truth_rpy_rad: np.ndarray       # (N, 3) at the IMU stamps
     truth_q_wxyz: np.ndarray        # (N, 4)
     truth_position_m: np.ndarray    # (N, 3)
