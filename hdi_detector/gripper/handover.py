@@ -45,6 +45,7 @@ class Refusal:
     """Reasons a release was refused (the keys of ``HandoverStateMachine.refusals``)."""
 
     UNCONFIRMED = 'unconfirmed'     # a pull that never reached the detector's confirmation
+    INVALID_CLASS = 'invalid_class'  # an interaction value that is no Interaction
     TWIST = 'twist'
     PUSH = 'push'
     WIND = 'wind'
@@ -321,7 +322,7 @@ class HandoverStateMachine:
         try:
             interaction = Interaction(det.interaction)
         except ValueError:
-            return self._refuse('invalid_class', f'unknown interaction value {det.interaction}')
+            return self._refuse(Refusal.INVALID_CLASS, f'unknown interaction value {det.interaction}')
         if interaction == Interaction.NONE:
             self._end_episode()
             return Actions(accepted=False)
