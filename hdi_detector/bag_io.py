@@ -336,7 +336,7 @@ def _mcap_info(path: Path) -> _McapInfo | None:
 def _parse_schema(name: str, text: str) -> dict | None:
     try:
         return get_types_from_msg(text, name)
-    except Exception:  # rosbags' parser raises its own errors on a definition it cannot read
+    except Exception:  # noqa: BLE001 - rosbags' parser raises its own errors on a definition it cannot read
         return None
 
 

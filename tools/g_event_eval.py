@@ -26,7 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 def platform_flights(n: int, seed: int, out_dir: Path, profile: str = 'qdrone_payload') -> list[Path]:
     """Simulate n random flights of one profile (no payload release) into bags under out_dir."""
     from hdi_detector.sim import Simulator, write_flight_bag
-    from hdi_detector.sim.generate import RANGES, random_flight
+    from hdi_detector.sim.draw import RANGES, random_flight
 
     ranges = copy.deepcopy(RANGES)
     ranges['platforms'] = {profile: 1.0}

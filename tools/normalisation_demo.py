@@ -21,9 +21,9 @@ import numpy as np
 
 # Run from a checkout (``python tools/normalisation_demo.py``): the package beside this folder.
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from hdi_detector.sysid.identify import IdentificationResult, identify  # noqa: E402
-from hdi_detector.sysid.mrft import MrftConfig  # noqa: E402
-from hdi_detector.sysid.tuning import PlatformParams, normalising_factor_g  # noqa: E402
+from hdi_detector.sysid.identify import IdentificationResult, identify
+from hdi_detector.sysid.mrft import MrftConfig
+from hdi_detector.sysid.tuning import PlatformParams, normalising_factor_g
 
 PULL = {'type': 'pull', 't_s': 2.0, 'duration_s': 1.4, 'ramp_s': 0.2, 'magnitude_n': 4.0}
 WINDOW_S = (1.8, 5.4)

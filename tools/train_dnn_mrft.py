@@ -19,9 +19,9 @@ import numpy as np
 
 # Run from a checkout (``python tools/train_dnn_mrft.py``): the package beside this folder.
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from hdi_detector.sysid.dnn_mrft import DEFAULT_MODEL, N_CYCLE_POINTS, DnnMrftModel, ParameterSpace, cycle_features  # noqa: E402
-from hdi_detector.sysid.mrft import MrftConfig, simulate_mrft  # noqa: E402
-from hdi_detector.sysid.oscillation import measure_oscillation  # noqa: E402
+from hdi_detector.sysid.dnn_mrft import DEFAULT_MODEL, N_CYCLE_POINTS, DnnMrftModel, ParameterSpace, cycle_features
+from hdi_detector.sysid.mrft import MrftConfig, simulate_mrft
+from hdi_detector.sysid.oscillation import measure_oscillation
 
 DEFAULT_BETA = -0.5
 SIM_DT_S = 0.002

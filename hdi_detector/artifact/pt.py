@@ -156,7 +156,7 @@ def load_artifact(path: str | Path | None = None) -> Artifact:
         raise ArtifactError(f'{path}: model artifact not found')
     try:
         blob = torch.load(path, map_location='cpu', weights_only=True)
-    except Exception as exc:  # torch raises several types for truncated/garbage files
+    except Exception as exc:  # noqa: BLE001 - torch raises several types for truncated/garbage files
         raise ArtifactError(f'{path}: not a readable model artifact ({type(exc).__name__}: {exc})') from None
     header = parse_header(blob, path)
     model = _model_from(header.architecture, blob.get('state_dict'), path)

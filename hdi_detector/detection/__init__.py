@@ -15,7 +15,8 @@ from hdi_detector.detection.confirmation import (
 )
 
 if TYPE_CHECKING:  # pragma: no cover
-    from hdi_detector.detection.streaming import DetectionResult, DetectorConfigError, StreamingDetector
+    from hdi_detector.detection.streaming import (  # noqa: F401 - for type checkers; __getattr__ provides them
+        DetectionResult, DetectorConfigError, StreamingDetector)
 
 _STREAMING = ('DetectionResult', 'DetectorConfigError', 'StreamingDetector',
               'names_mismatch', 'class_interactions', 'default_confirmation_steps', 'DEFAULT_CONFIRMATION_S')

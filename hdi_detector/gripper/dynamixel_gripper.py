@@ -81,11 +81,11 @@ class _FastPortHandler(PortHandler):
         super().__init__(port_name)
         self.latency_timer_ms = latency_timer_ms
 
-    def setPacketTimeout(self, packet_length: int) -> None:  # noqa: N802 (SDK name)
+    def setPacketTimeout(self, packet_length: int) -> None:  # SDK name
         self.packet_start_time = self.getCurrentTime()
         self.packet_timeout = self.tx_time_per_byte * packet_length + 2.0 * self.latency_timer_ms + 2.0
 
-    def readPort(self, length: int) -> bytes:  # noqa: N802 (SDK name)
+    def readPort(self, length: int) -> bytes:  # SDK name
         if self.ser.in_waiting == 0:
             select.select([self.ser.fileno()], [], [], 0.0005)
         return self.ser.read(length)
@@ -119,7 +119,7 @@ class DynamixelGripper:
                 self.counters['short_packet'] += 1
                 last = f'short status packet ({exc})'
                 continue
-            except Exception as exc:  # noqa: BLE001 (pyserial raises SerialException, OSError, termios.error)
+            except Exception as exc:  # pyserial raises SerialException, OSError, termios.error
                 self._port.is_using = False  # the SDK leaves it set when an exception escapes
                 raise _PortGone(f'{what}: port {self.config.port} failed: {type(exc).__name__}: {exc}') from exc
             *value, comm, error = out

@@ -15,9 +15,9 @@ from collections import Counter
 from dataclasses import dataclass
 
 os.environ.setdefault('MAVLINK20', '1')  # COMMAND_ACK's extension fields; PX4 speaks MAVLink 2
-from pymavlink import mavutil  # noqa: E402 (after the protocol choice)
+from pymavlink import mavutil  # after the protocol choice
 
-from hdi_detector.gripper.backend import GripperStatus  # noqa: E402
+from hdi_detector.gripper.backend import GripperStatus
 
 _ML = mavutil.mavlink
 _RESULT_NAMES = {v: k for k, v in vars(_ML).items() if k.startswith('MAV_RESULT_') and isinstance(v, int)}
@@ -108,7 +108,7 @@ class MavlinkGripper:
                     self._handle(msg)
                 if self._last_heartbeat > 0:
                     return self._status()
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:  # noqa: BLE001 - pymavlink raises many kinds for a dead link; reported as a status
             self.disconnect()
             return self._status(f'MAVLink link {cfg.connection!r} failed: {exc}', connected=False)
         self.disconnect()
@@ -182,7 +182,7 @@ class MavlinkGripper:
             self._drain()
             if time.monotonic() - self._last_own_heartbeat > 1.0:
                 self._send_heartbeat()
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:  # noqa: BLE001 - socket or serial failure; reported as a status
             self.disconnect()
             return self._status(f'MAVLink link failed: {exc}', connected=False)
         age = time.monotonic() - self._last_heartbeat
@@ -195,7 +195,7 @@ class MavlinkGripper:
         if self._conn is not None:
             try:
                 self._conn.close()
-            except Exception:  # noqa: BLE001
+            except Exception:  # noqa: BLE001 - closing a broken link may fail; it is gone either way
                 pass
         self._conn = None
         self._last_heartbeat = -1.0

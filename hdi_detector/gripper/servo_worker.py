@@ -88,7 +88,7 @@ class ServoWorker:
             self.internal_errors += 1
             try:
                 self.backend.disconnect()
-            except Exception:  # noqa: BLE001
+            except Exception:  # noqa: BLE001 - the fault above is what matters; a failing disconnect adds nothing
                 pass
             return GripperStatus(connected=False, fault=f'{what}: internal error {type(exc).__name__}: {exc}',
                                  stamp_s=time.monotonic())

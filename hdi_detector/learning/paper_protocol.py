@@ -60,7 +60,7 @@ def paper_split(tables: Sequence[FeatureTable], window_s: float, rate_hz: float,
     order = rng.permutation(len(wins))
     n_train = int(len(wins) * fractions[0])
     n_val = int(len(wins) * fractions[1])
-    pick = lambda idx: [wins[i] for i in idx]  # noqa: E731
+    pick = lambda idx: [wins[i] for i in idx]  # noqa: E731 - a one-line local helper
     return pick(order[:n_train]), pick(order[n_train:n_train + n_val]), pick(order[n_train + n_val:])
 
 

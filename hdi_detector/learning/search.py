@@ -79,7 +79,7 @@ def open_study(storage: str, study_name: str, seed: int, attempts: int = 8) -> o
                 study_name=study_name, storage=storage, load_if_exists=True, direction='maximize',
                 sampler=optuna.samplers.TPESampler(seed=seed, n_startup_trials=10),
                 pruner=optuna.pruners.MedianPruner(n_startup_trials=5, n_warmup_steps=4))
-        except Exception as exc:  # sqlalchemy IntegrityError/OperationalError, optuna DuplicatedStudyError
+        except Exception:  # sqlalchemy IntegrityError/OperationalError, optuna DuplicatedStudyError
             if attempt == attempts - 1:
                 raise
             time.sleep(0.2 + 0.3 * attempt)

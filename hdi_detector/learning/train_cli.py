@@ -11,9 +11,7 @@ Examples::
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -170,7 +168,7 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(max(1, args.threads))
     from hdi_detector.artifact.pt import load_artifact, save_artifact
     from hdi_detector.learning.train import TrainResult
-    from hdi_detector.learning.evaluation import evaluate_flight, metrics_markdown, write_report
+    from hdi_detector.learning.evaluation import metrics_markdown, write_report
     from hdi_detector.learning.loo import choose_n, fit_and_confirm, leave_one_flight_out
     from hdi_detector.learning.search import best_config, default_storage, run_search
     from hdi_detector.learning.sources import load_tables, split_flights

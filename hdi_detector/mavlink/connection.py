@@ -21,8 +21,8 @@ from typing import Any
 # pymavlink picks its process-wide protocol when mavutil is first imported: ask for MAVLink 2 as the gripper
 # backend does, so that the import order of the two never matters. (Our connections get a parser of their own.)
 os.environ.setdefault('MAVLINK20', '1')
-from pymavlink import mavutil  # noqa: E402 (after the protocol choice)
-from pymavlink.dialects.v20 import all as mavlink2  # noqa: E402
+from pymavlink import mavutil  # after the protocol choice
+from pymavlink.dialects.v20 import all as mavlink2
 
 _HOST_PORT = re.compile(r'^[A-Za-z0-9_.\-]+:(\d{1,5})$')
 _NET_PREFIXES = ('udpin:', 'udpout:', 'udp:', 'tcp:', 'tcpin:')

@@ -32,23 +32,23 @@ from typing import Any
 # estimator's and feature node's cores. Must be set before numpy loads its BLAS.
 os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType,  # noqa: E402
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType,
                                 SetParametersResult)
-from rclpy.exceptions import InvalidParameterValueException  # noqa: E402
-from rclpy.node import Node  # noqa: E402
-from rclpy.qos import qos_profile_sensor_data  # noqa: E402
+from rclpy.exceptions import InvalidParameterValueException
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
 
-from hdi_detector.detection.streaming import (DetectorConfigError, StreamingDetector,  # noqa: E402
+from hdi_detector.detection.streaming import (DetectorConfigError, StreamingDetector,
                                               default_confirmation_steps)
-from hdi_detector.artifact import ArtifactError, load_numpy_artifact  # noqa: E402
-from hdi_detector.nodes.sensor_loop import declare_io_loop, drain, spin_node  # noqa: E402
-from hdi_detector.health import RateCheck  # noqa: E402
-from hdi_detector.nodes.diagnostics import Diagnostics  # noqa: E402
-from hdi_detector.nodes.node_main import run_node  # noqa: E402
-from hdi_detector.nodes.qos import DETECTION_QOS  # noqa: E402
-from hdi_detector.input_checks import BACKWARDS, CheckedInput  # noqa: E402
-from hdi_detector.nodes.node_guard import NodeClock, declare_parameter_lock, declare_stamp_guard  # noqa: E402
-from hdi_detector_msgs.msg import Detection, Features  # noqa: E402
+from hdi_detector.artifact import ArtifactError, load_numpy_artifact
+from hdi_detector.nodes.sensor_loop import declare_io_loop, drain, spin_node
+from hdi_detector.health import RateCheck
+from hdi_detector.nodes.diagnostics import Diagnostics
+from hdi_detector.nodes.node_main import run_node
+from hdi_detector.nodes.qos import DETECTION_QOS
+from hdi_detector.input_checks import BACKWARDS, CheckedInput
+from hdi_detector.nodes.node_guard import NodeClock, declare_parameter_lock, declare_stamp_guard
+from hdi_detector_msgs.msg import Detection, Features
 
 NODE_NAME = 'detector_node'
 EXIT_BAD_ARTIFACT = 1

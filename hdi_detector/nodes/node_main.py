@@ -54,7 +54,7 @@ def wants_help(args: Sequence[str] | None) -> bool:
 def describe_parameters(node: Node) -> str:
     """One paragraph per declared parameter: name, type, default, range, read-only, description."""
     lines = []
-    names = sorted(n for n in node._parameters if n != 'use_sim_time')   # noqa: SLF001 (rclpy has no public list)
+    names = sorted(n for n in node._parameters if n != 'use_sim_time')  # rclpy has no public list
     for name, d in zip(names, node.describe_parameters(names)):
         value = node.get_parameter(name).value
         extra = []

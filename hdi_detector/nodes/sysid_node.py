@@ -52,30 +52,30 @@ from typing import Any
 
 os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 
-import numpy as np  # noqa: E402
-from rclpy.exceptions import ParameterException  # noqa: E402
-from geometry_msgs.msg import PoseStamped  # noqa: E402
-from nav_msgs.msg import Odometry  # noqa: E402
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType  # noqa: E402
-from rclpy.node import Node  # noqa: E402
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data  # noqa: E402
-from std_srvs.srv import Trigger  # noqa: E402
+import numpy as np
+from rclpy.exceptions import ParameterException
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from std_srvs.srv import Trigger
 
-from hdi_detector.artifact.meta import ArtifactError, read_meta  # noqa: E402
-from hdi_detector.health import RateCheck  # noqa: E402
-from hdi_detector.nodes.diagnostics import Diagnostics  # noqa: E402
-from hdi_detector.stamps import ros_time  # noqa: E402 - not bag_io: it loads the bag library (~10 MB)
-from hdi_detector.nodes.node_main import run_node  # noqa: E402
-from hdi_detector.sysid.dnn_mrft import DEFAULT_MODEL, DnnMrftModel  # noqa: E402
-from hdi_detector.nodes.param_setter import GainHandover, ParamSetter  # noqa: E402
-from hdi_detector.nodes.node_guard import declare_parameter_lock  # noqa: E402
-from hdi_detector.sysid.hover_level import HoverMotorLevel  # noqa: E402
-from hdi_detector.sysid.identify import IdentificationResult  # noqa: E402
-from hdi_detector.sysid.mrft import MrftConfig  # noqa: E402
-from hdi_detector.sysid.session import SessionLimits, SysidSession  # noqa: E402
-from hdi_detector.sysid.tuning import (MODEL_NORMALISATIONS, PlatformParams, normalisation_factor,  # noqa: E402
+from hdi_detector.artifact.meta import ArtifactError, read_meta
+from hdi_detector.health import RateCheck
+from hdi_detector.nodes.diagnostics import Diagnostics
+from hdi_detector.stamps import ros_time  # not bag_io: it loads the bag library (~10 MB)
+from hdi_detector.nodes.node_main import run_node
+from hdi_detector.sysid.dnn_mrft import DEFAULT_MODEL, DnnMrftModel
+from hdi_detector.nodes.param_setter import GainHandover, ParamSetter
+from hdi_detector.nodes.node_guard import declare_parameter_lock
+from hdi_detector.sysid.hover_level import HoverMotorLevel
+from hdi_detector.sysid.identify import IdentificationResult
+from hdi_detector.sysid.mrft import MrftConfig
+from hdi_detector.sysid.session import SessionLimits, SysidSession
+from hdi_detector.sysid.tuning import (MODEL_NORMALISATIONS, PlatformParams, normalisation_factor,
                                        split_normalisation)
-from hdi_detector_msgs.msg import ControllerOverride, MotorCommands, SystemIdentification  # noqa: E402
+from hdi_detector_msgs.msg import ControllerOverride, MotorCommands, SystemIdentification
 
 NODE_NAME = 'sysid_node'
 RELEASE_REPEATS = 3

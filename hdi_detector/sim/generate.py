@@ -38,7 +38,7 @@ from hdi_detector.sim.platform import load_platform
 from hdi_detector.sim.scenario import Scenario, load_scenario
 from hdi_detector.sim.simulator import BatchSimulator
 
-from hdi_detector.sim.draw import (PLATFORM_OVERRIDES, RANGES, platform_with_overrides,  # noqa: F401 (API)
+from hdi_detector.sim.draw import (PLATFORM_OVERRIDES, RANGES, platform_with_overrides,
                                    random_flight, ranges_with)
 
 

@@ -230,7 +230,7 @@ class DnnMrftModel:
             space = ParameterSpace.from_dict(d['space'])
             net = cls.build_net(N_CYCLE_POINTS + 2, space.n_classes, int(d['hidden']))
             net.load_state_dict(d['state_dict'])
-        except Exception as exc:  # noqa: BLE001 - any corruption becomes one clear error
+        except Exception as exc:  # any corruption becomes one clear error
             raise ValueError(f'cannot load DNN-MRFT model {path}: {exc}') from exc
         net.eval()
         return cls(net, space, d['beta'], np.array(d['feat_mean']), np.array(d['feat_std']), d.get('meta'))

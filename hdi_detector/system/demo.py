@@ -120,7 +120,7 @@ def run_flight(out_dir: Path, platform: str, scenario: str, real_time_factor: fl
         restarted = any(n in group.procs and group.procs[n].poll() is None and n in acks
                         and not acks[n].incarnation.startswith(f'{group.procs[n].pid}-') for n in participants)
         until = time.monotonic() + 60.0
-        while time.monotonic() < until and (any(c._pending_requests for c in node.clients)  # noqa: SLF001
+        while time.monotonic() < until and (any(c._pending_requests for c in node.clients)
                                             or not announced(participants)):
             executor.spin_once(timeout_sec=0.05)
         if restarted:

@@ -39,7 +39,7 @@ from pathlib import Path
 for _var in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
     os.environ.setdefault(_var, '1')
 
-import numpy as np  # noqa: E402
+import numpy as np  # noqa: E402 - after the thread settings above
 
 RATE_HZ = 250.0
 IMU_RATE_HZ = 1000.0

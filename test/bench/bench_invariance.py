@@ -47,7 +47,7 @@ from pathlib import Path
 
 os.environ.setdefault('OMP_NUM_THREADS', '1')
 
-import numpy as np  # noqa: E402
+import numpy as np
 
 FAMILY = {'total_mass_kg': (0.8, 2.0), 'payload_kg': (0.0, 0.3), 'motor_time_constant_scale': (0.7, 1.5),
           'drag_scale': (0.7, 1.4), 'inertia_scale': (0.7, 1.5), 'z_command_thrust_scale': (0.8, 1.25)}
@@ -68,7 +68,7 @@ def family_platform(rng: np.random.Generator, name: str):
     """One platform of ``FAMILY`` (see the module docstring) around the nominal qdrone profile."""
     from hdi_detector.sim import load_platform
     base = load_platform('qdrone')
-    u = lambda key: float(rng.uniform(*FAMILY[key]))  # noqa: E731
+    u = lambda key: float(rng.uniform(*FAMILY[key]))  # noqa: E731 - a one-line local helper
     total = u('total_mass_kg')
     payload = min(u('payload_kg'), total - FAMILY['total_mass_kg'][0] * 0.75)
     drag, inertia = u('drag_scale'), u('inertia_scale') * total / base.total_mass_kg
@@ -346,7 +346,7 @@ def main(argv: list[str] | None = None) -> int:
     a.out.mkdir(parents=True, exist_ok=True)
     cache = Cache(a.out)
     t0 = time.perf_counter()
-    log = lambda *m: print(f'[{time.perf_counter() - t0:7.0f} s]', *m, file=sys.stderr, flush=True)  # noqa: E731
+    log = lambda *m: print(f'[{time.perf_counter() - t0:7.0f} s]', *m, file=sys.stderr, flush=True)  # noqa: E731 - a one-line local helper
 
     base = replace(load_platform('qdrone'), name='trained_qdrone')
     frng = np.random.default_rng(a.family_seed)

@@ -140,7 +140,7 @@ def bench_rotorpy(python: str, duration_s: float) -> dict[str, float] | str:
         return f'RotorPy interpreter {python} not found (pip install rotorpy==3.0.0 into a throwaway venv)'
     env = {k: v for k, v in os.environ.items() if not k.startswith('_ROS_WHEELS')}
     env.update({'OMP_NUM_THREADS': '1', 'OPENBLAS_NUM_THREADS': '1', 'MKL_NUM_THREADS': '1', 'MPLBACKEND': 'Agg'})
-    import torch  # noqa: F401  (only to locate the project venv's site-packages)
+    import torch  # only to locate the project venv's site-packages
     site = str(Path(torch.__file__).resolve().parents[1])
     proc = subprocess.run([python, '-c', ROTORPY_SCRIPT, str(duration_s), site], capture_output=True, text=True,
                           env=env, timeout=1800)

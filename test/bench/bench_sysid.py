@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hdi_detector.sysid import (DnnMrftModel, MrftConfig, MrftRecord, ParameterSpace, PlantParams, PlatformParams,
+from hdi_detector.sysid import (DnnMrftModel, MrftConfig, MrftRecord, PlantParams, PlatformParams,
                                 frequency_response, identify, normalising_factor_g, simulate_mrft)
 
 QDRONE = PlantParams(0.1415, 0.2776, 0.0224, 0.0656)

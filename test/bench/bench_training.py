@@ -25,9 +25,9 @@ from pathlib import Path
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
-from hdi_detector.features.table import load_feature_csv  # noqa: E402
-from hdi_detector.learning.search import SearchSpace, finished_trials, run_search  # noqa: E402
-from hdi_detector.learning.train import TrainConfig, fit  # noqa: E402
+from hdi_detector.features.table import load_feature_csv
+from hdi_detector.learning.search import SearchSpace, finished_trials, run_search
+from hdi_detector.learning.train import TrainConfig, fit
 
 REAL = Path(__file__).resolve().parents[3] / 'shared' / 'real_flights'
 

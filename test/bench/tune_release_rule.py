@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_wind_handover import batch_results, cached_features, gated, judge  # noqa: E402
+from bench_wind_handover import batch_results, cached_features, gated, judge
 
 
 def main(argv: list[str] | None = None) -> int:
