@@ -1,7 +1,7 @@
 """Hover motor command level: the rolling mean of the mean motor command while hovering.
 
 The motor features (motor_cw, motor_ccw) of a platform carrying a payload sit at its own, higher hover
-command (0.656 against 0.552 on the simulator profiles); g_event_eval shows that a detector trained on
+command (0.656 against 0.552 on the simulator profiles); tools/g_event_eval.py shows that a detector trained on
 qdrone fails on qdrone_payload until those features are expressed relative to the hover level, and that
 G on z_error_m alone does not change that. The node measures this level before each MRFT run.
 """
