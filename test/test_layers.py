@@ -95,3 +95,13 @@ def test_no_package_level_import_loop():
     assert len(edges) > 20  # the graph was read (the package has ~70 such edges)
     loop = _cycle(edges)
     assert loop is None, f'package-level import loop: {" -> ".join(loop)}'
+
+
+def test_torch_free_packages_import_without_torch():
+    """``artifact`` (the vehicle reads models through it) and ``testing`` (the doubles) import neither torch nor
+    rclpy; their torch modules (``artifact.pt``, ``artifact.network``, ``testing.random_model``) are opt-in."""
+    res = _run('import sys\n'
+               'import hdi_detector.artifact, hdi_detector.testing, hdi_detector.detection\n'
+               "print(sorted(m for m in ('torch', 'rclpy') if m in sys.modules))\n")
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == '[]', res.stdout

@@ -1,1 +1,2 @@
-"""LSTM model, artifact format, datasets, training search and evaluation for HDI detection."""
+"""Training, the hyperparameter search and evaluation for HDI detection (the network and its artifact format
+are ``hdi_detector.artifact``; ``learning.artifact`` is the ``export-npz`` command)."""

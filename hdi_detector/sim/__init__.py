@@ -4,6 +4,8 @@ Public API (the project contract): :func:`load_platform`, :class:`Platform`, :fu
 :class:`Scenario`, :class:`Simulator` (and :class:`BatchSimulator`, the same step for many flights at once),
 :func:`run_scenario` -> :class:`FlightLog`, and
 :func:`write_flight_bag` (in :mod:`hdi_detector.sim.bag`, imported lazily because it needs rosbags).
+``vehicle_relay`` (the MRFT relay on the vehicle, as sim_node runs it) and ``mrft_flight`` (MRFT runs on the
+simulator, in process) build on ``hdi_detector.sysid``; this ``__init__`` does not import them.
 """
 from hdi_detector.sim.config import ConfigError
 from hdi_detector.sim.platform import (GRAVITY_MPS2, Platform, ZChannelModel, available_profiles, load_platform,
