@@ -195,7 +195,7 @@ class MavlinkGripper:
         if self._conn is not None:
             try:
                 self._conn.close()
-            except Exception:  # noqa: BLE001 - closing a broken link may fail; it is gone either way
+            except Exception:  # noqa: BLE001 - pymavlink may fail to close a dead link; dropped anyway
                 pass
         self._conn = None
         self._last_heartbeat = -1.0
