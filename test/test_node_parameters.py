@@ -32,7 +32,7 @@ def mismatches(node, types, overridden=()) -> list[str]:
             if f.name in expected:
                 problems.append(f'{f.name} is a field of two of {[t.__name__ for t in types]}')
             expected[f.name] = (f, kind)
-    declared = set(node._parameters) - RCLPY_PARAMETERS   # noqa: SLF001 (rclpy has no public list)
+    declared = set(node._parameters) - RCLPY_PARAMETERS   # rclpy has no public list
     problems += [f'declared outside the dataclasses: {n}' for n in sorted(declared - set(expected))]
     problems += [f'not declared: {n}' for n in sorted(set(expected) - declared)]
     for name in sorted(declared & set(expected)):

@@ -25,14 +25,13 @@ import math
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from enum import IntEnum
 
 from hdi_detector.gripper.backend import GripperStatus, ServoCommand
-from hdi_detector.interactions import Interaction
+from hdi_detector.interactions import Interaction, LabelledIntEnum
 
 
-class HandoverState(IntEnum):
-    """Values equal the ``hdi_detector_msgs/GripperState`` constants."""
+class HandoverState(LabelledIntEnum):
+    """Values equal the ``hdi_detector_msgs/GripperState`` constants; ``label`` as ``GripperState.state_name``."""
 
     CARRYING = 0
     HOLDING = 1
@@ -41,16 +40,12 @@ class HandoverState(IntEnum):
     EMPTY = 4
     FAULT = 5
 
-    @property
-    def label(self) -> str:
-        """Lower-case name as in ``GripperState.state_name``."""
-        return self.name.lower()
-
 
 class Refusal:
     """Reasons a release was refused (the keys of ``HandoverStateMachine.refusals``)."""
 
     UNCONFIRMED = 'unconfirmed'     # a pull that never reached the detector's confirmation
+    INVALID_CLASS = 'invalid_class'  # an interaction value that is no Interaction
     TWIST = 'twist'
     PUSH = 'push'
     WIND = 'wind'
@@ -327,7 +322,7 @@ class HandoverStateMachine:
         try:
             interaction = Interaction(det.interaction)
         except ValueError:
-            return self._refuse('invalid_class', f'unknown interaction value {det.interaction}')
+            return self._refuse(Refusal.INVALID_CLASS, f'unknown interaction value {det.interaction}')
         if interaction == Interaction.NONE:
             self._end_episode()
             return Actions(accepted=False)

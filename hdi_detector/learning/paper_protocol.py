@@ -25,7 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hdi_detector.learning.dataset import FeatureTable, class_index
+from hdi_detector.features.table import FeatureTable
+from hdi_detector.learning.dataset import class_index
 from hdi_detector.learning.metrics import confusion_matrix
 from hdi_detector.learning.train import TrainConfig, TrainResult, accuracies, at_rate, fit_ensemble, predict_proba
 
@@ -59,7 +60,7 @@ def paper_split(tables: Sequence[FeatureTable], window_s: float, rate_hz: float,
     order = rng.permutation(len(wins))
     n_train = int(len(wins) * fractions[0])
     n_val = int(len(wins) * fractions[1])
-    pick = lambda idx: [wins[i] for i in idx]  # noqa: E731
+    pick = lambda idx: [wins[i] for i in idx]  # noqa: E731 - a one-line local helper
     return pick(order[:n_train]), pick(order[n_train:n_train + n_val]), pick(order[n_train + n_val:])
 
 

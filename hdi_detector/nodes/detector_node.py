@@ -33,24 +33,24 @@ from typing import Any
 # estimator's and feature node's cores. Must be set before numpy loads its BLAS.
 os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 
-from rcl_interfaces.msg import SetParametersResult  # noqa: E402
-from rclpy.exceptions import InvalidParameterValueException  # noqa: E402
-from rclpy.node import Node  # noqa: E402
-from rclpy.qos import qos_profile_sensor_data  # noqa: E402
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.exceptions import InvalidParameterValueException
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
 
-from hdi_detector.detection.streaming import (DetectorConfigError, StreamingDetector,  # noqa: E402
+from hdi_detector.detection.streaming import (DetectorConfigError, StreamingDetector,
                                               default_confirmation_steps)
-from hdi_detector.artifact import ArtifactError, load_numpy_artifact  # noqa: E402
-from hdi_detector.nodes.parameters import declare_parameters, param  # noqa: E402
-from hdi_detector.nodes.sensor_loop import IoLoopParams, check_io_loop, drain, spin_node  # noqa: E402
-from hdi_detector.health import RateCheck  # noqa: E402
-from hdi_detector.nodes.diagnostics import Diagnostics  # noqa: E402
-from hdi_detector.nodes.node_main import run_node  # noqa: E402
-from hdi_detector.nodes.qos import DETECTION_QOS  # noqa: E402
-from hdi_detector.input_checks import BACKWARDS, CheckedInput  # noqa: E402
-from hdi_detector.nodes.node_guard import (NodeClock, ParameterLockParams, StampGuardParams,  # noqa: E402
+from hdi_detector.artifact import ArtifactError, load_numpy_artifact
+from hdi_detector.nodes.parameters import declare_parameters, param
+from hdi_detector.nodes.sensor_loop import IoLoopParams, check_io_loop, drain, spin_node
+from hdi_detector.health import RateCheck
+from hdi_detector.nodes.diagnostics import Diagnostics
+from hdi_detector.nodes.node_main import run_node
+from hdi_detector.nodes.qos import DETECTION_QOS
+from hdi_detector.input_checks import BACKWARDS, CheckedInput
+from hdi_detector.nodes.node_guard import (NodeClock, ParameterLockParams, StampGuardParams,
                                            lock_parameters, stamp_guard)
-from hdi_detector_msgs.msg import Detection, Features  # noqa: E402
+from hdi_detector_msgs.msg import Detection, Features
 
 NODE_NAME = 'detector_node'
 EXIT_BAD_ARTIFACT = 1
@@ -98,7 +98,7 @@ class DetectorNode(Node):
         p = declare_parameters(self, DetectorNodeParams)
         model_path, backend = p.model_path, p.backend
         if backend == 'torch' and str(model_path).endswith('.pt'):
-            from hdi_detector.learning.artifact import load_artifact  # torch, asked for by the parameter
+            from hdi_detector.artifact.pt import load_artifact  # torch, asked for by the parameter
             artifact = load_artifact(model_path)
         else:
             artifact = load_numpy_artifact(model_path)

@@ -41,7 +41,7 @@ _SCALARS = {bool: 1, int: 2, float: 3, str: 4}
 _ARRAYS = {bool: 6, int: 7, float: 8, str: 9}
 
 
-def param(default: Any, doc: str, range: tuple[float, float] | None = None, *,  # noqa: A002 - the ROS word
+def param(default: Any, doc: str, range: tuple[float, float] | None = None, *,  # "range": the ROS word
           read_only: bool = False, choices: Iterable[str] | None = None, default_from: str = '') -> Any:
     """A dataclass field that is a ROS parameter: ``default``, description ``doc``, inclusive ``range``."""
     metadata: dict[str, Any] = {'doc': doc, 'read_only': read_only}

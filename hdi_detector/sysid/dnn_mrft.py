@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 import zipfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -230,7 +230,7 @@ class DnnMrftModel:
             space = ParameterSpace.from_dict(d['space'])
             net = cls.build_net(N_CYCLE_POINTS + 2, space.n_classes, int(d['hidden']))
             net.load_state_dict(d['state_dict'])
-        except Exception as exc:  # noqa: BLE001 - any corruption becomes one clear error
+        except Exception as exc:  # any corruption becomes one clear error
             raise ValueError(f'cannot load DNN-MRFT model {path}: {exc}') from exc
         net.eval()
         return cls(net, space, d['beta'], np.array(d['feat_mean']), np.array(d['feat_std']), d.get('meta'))
@@ -251,12 +251,3 @@ class DnnMrftModel:
         p = self.probabilities(features)[0]
         order = np.argsort(p)[::-1][:top_k]
         return [(self._grid[i].copy(), float(p[i])) for i in order]
-
-
-@dataclass
-class TrainingSet:
-    """Features and labels simulated from the space (see train_dnn_mrft.py)."""
-
-    features: np.ndarray
-    labels: np.ndarray
-    params: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
