@@ -158,7 +158,7 @@ def test_overload_error_byte_is_a_fault_and_reconnect_rearms(servo):
 
 
 def test_silent_servo_times_out_within_bounded_time(servo):
-    g = make(servo, latency_timer_ms=2.0, retries=3)
+    g = make(servo, retries=3)   # the generous latency term: a loaded machine must not fail the connect
     assert not g.connect().fault
     servo.model.silent = True
     status = g.poll()

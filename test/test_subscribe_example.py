@@ -1,4 +1,4 @@
-"""doc/examples/print_confirmed.py prints a confirmed pull once (not once per confirmed step)."""
+"""examples/print_confirmed.py prints a confirmed pull once (not once per confirmed step)."""
 from __future__ import annotations
 
 import signal
@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def test_example_prints_each_confirmed_touch_once(ros_env, rclpy_context):
     from hdi_detector_msgs.msg import Detection
-    proc = subprocess.Popen([sys.executable, str(ROOT / 'doc' / 'examples' / 'print_confirmed.py')], env=ros_env,
+    proc = subprocess.Popen([sys.executable, str(ROOT / 'examples' / 'print_confirmed.py')], env=ros_env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     node = rclpy.create_node('example_feeder', context=rclpy_context)
     pub = node.create_publisher(Detection, 'detection', 10)

@@ -1,6 +1,6 @@
 """Print every confirmed touch the detector reports: the smallest node that uses hdi_detector's output.
 
-    python3 doc/examples/print_confirmed.py            # beside a running detector_node (or a replayed bag)
+    python3 examples/print_confirmed.py            # beside a running detector_node (or a replayed bag)
 """
 import rclpy
 from rclpy.node import Node
