@@ -10,16 +10,24 @@ mounting misalignment is applied by the simulator, ``ImuParams.mounting_rpy_rad`
 filter.
 
 Motion capture: white position noise and a small random attitude rotation per sample, a fixed
-latency (handled by the simulator), and optional Poisson dropouts of fixed length.
+latency, and optional Poisson dropouts of fixed length.
+
+The error processes (:class:`ImuNoise`, :class:`MocapNoise`) are open-loop and drawn ahead; the
+measurement models (:class:`Imu`, :class:`MotionCapture`) apply them to the vehicle's state at each
+step (on floats for one flight, unchanged on numpy arrays for a batch).
 """
 from __future__ import annotations
 
 import math
+from collections import deque
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
 from hdi_detector.sim.noise import Ar1
 from hdi_detector.sim.platform import ImuParams, MocapParams
+from hdi_detector.sim.vehicle_dynamics import Vec3, VehicleState
 
 
 class ImuNoise:
@@ -111,3 +119,74 @@ class MocapNoise:
                     left -= 1
             self._dropout_left = left
         return noise, valid
+
+
+def imu_misalignment(rpy_rad: tuple[float, float, float]) -> tuple[float, ...]:
+    """Row-major matrix taking body-frame vectors to the IMU's axes (IMU = body rotated by ZYX roll, pitch, yaw)."""
+    cr, sr = math.cos(rpy_rad[0]), math.sin(rpy_rad[0])
+    cp, sp = math.cos(rpy_rad[1]), math.sin(rpy_rad[1])
+    cy, sy = math.cos(rpy_rad[2]), math.sin(rpy_rad[2])
+    # R (IMU -> body) = Rz Ry Rx; return its transpose.
+    r = ((cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr),
+         (sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr),
+         (-sp, cp * sr, cp * cr))
+    return tuple(r[c][rw] for rw in range(3) for c in range(3))
+
+
+class Imu:
+    """The IMU's measurement: body rates and specific force in its (slightly misaligned) axes plus its errors.
+
+    ``rotation`` is the row-major body -> IMU matrix (:func:`imu_misalignment`), one entry per element (floats,
+    or arrays in a batch).
+    """
+
+    def __init__(self, rotation: tuple) -> None:
+        self.rotation = rotation
+
+    def measure(self, t_s: float, angular_velocity_rps: Vec3, specific_force_mps2: Vec3, error: Any) -> tuple:
+        """(t, gyro x y z [rad/s], accel x y z [m/s^2]) FLU, REP-145 specific force; ``error`` from ImuNoise (6)."""
+        m00, m01, m02, m10, m11, m12, m20, m21, m22 = self.rotation
+        wx, wy, wz = angular_velocity_rps
+        sfx, sfy, sfz = specific_force_mps2
+        ng = error
+        return (t_s, m00 * wx + m01 * wy + m02 * wz + ng[0], m10 * wx + m11 * wy + m12 * wz + ng[1],
+                m20 * wx + m21 * wy + m22 * wz + ng[2], m00 * sfx + m01 * sfy + m02 * sfz + ng[3],
+                m10 * sfx + m11 * sfy + m12 * sfz + ng[4], m20 * sfx + m21 * sfy + m22 * sfz + ng[5])
+
+
+class MotionCapture:
+    """Mocap pose samples with their errors, delivered ``latency_steps`` physics steps after capture."""
+
+    def __init__(self, latency_steps: int, sqrt: Callable[[Any], Any]) -> None:
+        self.latency_steps = latency_steps
+        self._sqrt = sqrt
+        self._pending: deque = deque()
+
+    def capture(self, k: int, t_s: float, state: VehicleState, error: Any) -> tuple:
+        """Sample the pose at step ``k``: (t, px, py, pz, qw, qx, qy, qz, valid); queued for delivery.
+
+        ``error`` is (position noise xyz [m], attitude rotation vector xyz [rad], valid) from MocapNoise.
+        """
+        px, py, pz = state.position_m
+        qw, qx, qy, qz = state.q_wxyz
+        nm = error
+        # Small attitude error: q_meas = q * exp(n/2), first order in n.
+        hx, hy, hz = 0.5 * nm[3], 0.5 * nm[4], 0.5 * nm[5]
+        mw = qw - qx * hx - qy * hy - qz * hz
+        mx = qx + qw * hx + qy * hz - qz * hy
+        my = qy + qw * hy - qx * hz + qz * hx
+        mz = qz + qw * hz + qx * hy - qy * hx
+        inv = 1.0 / self._sqrt(mw * mw + mx * mx + my * my + mz * mz)
+        sample = (t_s, px + nm[0], py + nm[1], pz + nm[2], mw * inv, mx * inv, my * inv, mz * inv, nm[6])
+        self._pending.append((k + self.latency_steps, sample))
+        return sample
+
+    def arrivals(self, k: int) -> list[tuple] | None:
+        """The samples (dropouts included, valid 0) delivered at step ``k``, oldest first; None when none is."""
+        pending = self._pending
+        if not pending or pending[0][0] > k:
+            return None
+        arrived = []
+        while pending and pending[0][0] <= k:
+            arrived.append(pending.popleft()[1])
+        return arrived
