@@ -6,12 +6,13 @@ Public API (the project contract): :func:`load_platform`, :class:`Platform`, :fu
 :func:`write_flight_bag` (in :mod:`hdi_detector.sim.bag`, imported lazily because it needs rosbags).
 """
 from hdi_detector.sim.config import ConfigError
+from hdi_detector.sim.flight_log import (FlightLog, ImuLog, LabelLog, MocapLog, MotorLog, SetpointLog, TruthLog,
+                                         interaction_at)
 from hdi_detector.sim.platform import (GRAVITY_MPS2, Platform, ZChannelModel, available_profiles, load_platform,
                                        z_channel_linearisation)
 from hdi_detector.sim.scenario import Event, Scenario, Waypoint, Wind, available_scenarios, load_scenario
-from hdi_detector.sim.simulator import (CHANNEL_PITCH, CHANNEL_ROLL, CHANNEL_Z, BatchSimulator, FlightLog, ImuLog,
-                                        LabelLog, MocapLog, MotorLog, SetpointLog, Simulator, TruthLog,
-                                        interaction_at, run_scenario)
+from hdi_detector.sim.simulator import (CHANNEL_PITCH, CHANNEL_ROLL, CHANNEL_Z, BatchSimulator, Simulator,
+                                        run_scenario)
 
 
 def write_flight_bag(log: FlightLog, path, storage: str = 'mcap', compress: bool = True) -> None:

@@ -28,7 +28,11 @@ Vec4 = tuple[Any, Any, Any, Any]
 
 
 class Delay:
-    """Fixed dead time on one value per step (a float or an array): ring buffer, linear interpolation between steps."""
+    """Fixed dead time: ring buffer with linear interpolation between steps.
+
+    One value per step (a float or an array), or, when ``initial`` is a tuple, four (the motor commands,
+    written out rather than looped: this runs every physics step).
+    """
 
     def __init__(self, delay_s: float, dt_s: float, initial: Any) -> None:
         steps = delay_s / dt_s
@@ -37,9 +41,12 @@ class Delay:
         self.size = self.n + 2
         self.buf = [initial] * self.size
         self.idx = 0
+        self._four = isinstance(initial, tuple)
+        if self._four and len(initial) != 4:
+            raise ValueError(f'Delay takes one value or four per step, got {len(initial)}')
 
     def push_read(self, value: Any) -> Any:
-        """Store this step's value, return the value ``delay_s`` ago."""
+        """Store this step's value(s), return those ``delay_s`` ago."""
         size = self.size
         self.idx = i = (self.idx + 1) % size
         buf = self.buf
@@ -49,25 +56,11 @@ class Delay:
         if f == 0.0:
             return a
         b = buf[(i - self.n - 1) % size]
+        if self._four:
+            a1, a2, a3, a4 = a
+            b1, b2, b3, b4 = b
+            return a1 + f * (b1 - a1), a2 + f * (b2 - a2), a3 + f * (b3 - a3), a4 + f * (b4 - a4)
         return a + f * (b - a)
-
-
-class Delay4(Delay):
-    """:class:`Delay` on four values per step (the motor commands), written out: no loop per step."""
-
-    def push_read(self, value: Vec4) -> Vec4:
-        """Store this step's four values, return those ``delay_s`` ago."""
-        size = self.size
-        self.idx = i = (self.idx + 1) % size
-        buf = self.buf
-        buf[i] = value
-        a = buf[(i - self.n) % size]
-        f = self.frac
-        if f == 0.0:
-            return a
-        a1, a2, a3, a4 = a
-        b1, b2, b3, b4 = buf[(i - self.n - 1) % size]
-        return a1 + f * (b1 - a1), a2 + f * (b2 - a2), a3 + f * (b3 - a3), a4 + f * (b4 - a4)
 
 
 class Motors:
@@ -86,7 +79,7 @@ class Motors:
                                   for i in range(4))
         self._a_lag = param([1.0 - math.exp(-dt_s / pl.motor_time_constant_s) for pl in platforms])
         s0 = initial_speed
-        self._dead_time = Delay4(p.motor_dead_time_s, dt_s, (s0, s0, s0, s0))
+        self._dead_time = Delay(p.motor_dead_time_s, dt_s, (s0, s0, s0, s0))
         self.speeds: Vec4 = (s0, s0, s0, s0)
 
     def thrusts_n(self, factor: Vec4) -> Vec4:

@@ -35,11 +35,7 @@ class ScalarMath:
 class ArrayMath:
     """The same operations elementwise on numpy arrays (a batch of flights)."""
 
-    atan2 = staticmethod(np.arctan2)
-    sin = staticmethod(np.sin)
-    cos = staticmethod(np.cos)
-    sqrt = staticmethod(np.sqrt)
-    asin = staticmethod(np.arcsin)
+    atan2, sin, cos, sqrt, asin = map(staticmethod, (np.arctan2, np.sin, np.cos, np.sqrt, np.arcsin))
 
     @staticmethod
     def clip(x: np.ndarray, lo: float, hi: float) -> np.ndarray:

@@ -37,15 +37,16 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
-from hdi_detector.interactions import Interaction
 from hdi_detector.sim.actuators import Motors
 from hdi_detector.sim.controller import CHANNEL_PITCH, CHANNEL_ROLL, CHANNEL_Z, FlightController
 from hdi_detector.sim.elementwise import ArrayMath, ScalarMath
+from hdi_detector.sim.flight_log import (IMU_FIELDS, LABEL_FIELDS, MOCAP_FIELDS, MOTOR_FIELDS, SETPOINT_FIELDS,
+                                         TRUTH_FIELDS, FlightLog, flight_log_from_rows)
 from hdi_detector.sim.inputs import FlightInputs
 from hdi_detector.sim.platform import Platform, load_platform
 from hdi_detector.sim.scenario import Scenario, load_scenario
@@ -54,17 +55,6 @@ from hdi_detector.sim.vehicle_dynamics import VehicleDynamics, VehicleState
 
 BLOCK_STEPS = 1000
 
-# Field order of the live outputs (plain tuples: a named tuple per step would cost the step about 7 %).
-IMU_FIELDS = ('t_s', 'gyro_x_rps', 'gyro_y_rps', 'gyro_z_rps', 'accel_x_mps2', 'accel_y_mps2', 'accel_z_mps2')
-MOTOR_FIELDS = ('t_s', 'u1', 'u2', 'u3', 'u4')
-MOCAP_FIELDS = ('t_s', 'x_m', 'y_m', 'z_m', 'qw', 'qx', 'qy', 'qz', 'valid')   # 'valid' only in the batch
-TRUTH_FIELDS = ('t_s', 'x_m', 'y_m', 'z_m', 'vx_mps', 'vy_mps', 'vz_mps', 'qw', 'qx', 'qy', 'qz',
-                'wx_rps', 'wy_rps', 'wz_rps')
-LABEL_FIELDS = ('t_s', 'interaction', 'force_x_n', 'force_y_n', 'force_z_n', 'torque_x_nm', 'torque_y_nm',
-                'torque_z_nm', 'wind_x_mps', 'wind_y_mps', 'wind_z_mps', 'payload_attached')
-SETPOINT_FIELDS = ('t_s', 'x_m', 'y_m', 'z_m', 'yaw_rad')
-
-
 
 def _rates_ratio(physics_hz: float, rate_hz: float, what: str) -> int:
     ratio = physics_hz / rate_hz
@@ -72,91 +62,6 @@ def _rates_ratio(physics_hz: float, rate_hz: float, what: str) -> int:
     if n < 1 or abs(ratio - n) > 1e-6 * ratio:
         raise ValueError(f'{what} ({rate_hz} Hz) must divide the physics rate ({physics_hz} Hz)')
     return n
-
-
-
-
-
-@dataclass
-class ImuLog:
-    """IMU samples: stamp_s (N,), gyro_rps (N,3) FLU, accel_mps2 (N,3) FLU specific force (REP-145)."""
-
-    stamp_s: np.ndarray
-    gyro_rps: np.ndarray
-    accel_mps2: np.ndarray
-
-
-@dataclass
-class MocapLog:
-    """Mocap samples: stamp_s (capture time), arrival_s (capture + latency), position_m ENU, q_wxyz."""
-
-    stamp_s: np.ndarray
-    arrival_s: np.ndarray
-    position_m: np.ndarray
-    q_wxyz: np.ndarray
-
-
-@dataclass
-class MotorLog:
-    """Commands sent to the ESCs: stamp_s (N,), commands (N,4) in [0, 1], MotorCommands numbering."""
-
-    stamp_s: np.ndarray
-    commands: np.ndarray
-
-
-@dataclass
-class SetpointLog:
-    """Position (ENU) and yaw setpoint in force at stamp_s (includes hold-position setpoints)."""
-
-    stamp_s: np.ndarray
-    position_m: np.ndarray
-    yaw_rad: np.ndarray
-
-
-@dataclass
-class TruthLog:
-    """True state: position_m, velocity_mps (ENU world), q_wxyz (FLU->ENU), angular_velocity_rps (FLU)."""
-
-    stamp_s: np.ndarray
-    position_m: np.ndarray
-    velocity_mps: np.ndarray
-    q_wxyz: np.ndarray
-    angular_velocity_rps: np.ndarray
-
-
-@dataclass
-class LabelLog:
-    """Ground truth: interaction (N,) int (Interaction), force_n ENU, torque_nm FLU, wind_mps ENU, payload_attached."""
-
-    stamp_s: np.ndarray
-    interaction: np.ndarray
-    force_n: np.ndarray
-    torque_nm: np.ndarray
-    wind_mps: np.ndarray
-    payload_attached: np.ndarray
-
-
-@dataclass
-class FlightLog:
-    """Everything one simulated flight produced. ``t_s`` is the truth/label time base."""
-
-    t_s: np.ndarray
-    imu: ImuLog
-    mocap: MocapLog
-    motors: MotorLog
-    setpoint: SetpointLog
-    truth: TruthLog
-    label: LabelLog
-    platform: Platform
-    scenario: Scenario
-    seed: int | None = None
-    payload_release_s: float | None = None
-
-    @property
-    def duration_s(self) -> float:
-        """Simulated time covered."""
-        return float(self.scenario.duration_s)
-
 
 
 class Simulator:
@@ -168,7 +73,7 @@ class Simulator:
     (t, u1..u4), ``mocap_out`` (list of (capture t, px, py, pz, qw, qx, qy, qz) arriving this step), and
     on truth-rate steps ``truth_out`` (t, p xyz, v xyz, q wxyz, w xyz), ``label_out`` (t, interaction,
     force xyz, torque xyz, wind xyz, payload_attached) and ``setpoint_out`` (t, x, y, z, yaw), else None
-    (field names: ``IMU_FIELDS`` ... ``SETPOINT_FIELDS``).
+    (field names: ``IMU_FIELDS`` ... ``SETPOINT_FIELDS`` in :mod:`hdi_detector.sim.flight_log`).
 
     The parts it composes: ``vehicle_state`` (:class:`VehicleState`), ``dynamics``
     (:class:`VehicleDynamics`), ``motors`` (:class:`Motors`, their speeds), ``controller``
@@ -431,30 +336,15 @@ class Simulator:
             raise RuntimeError('flight_log() needs record=True')
         sc = self._inputs[i].scenario
         n_end = int(round(sc.duration_s / self.dt_s))
-
-        def arr(name: str, width: int) -> np.ndarray:
-            a = self._arrays(name, width)
+        rows = {}
+        for name, fields in (('imu', IMU_FIELDS), ('motors', MOTOR_FIELDS), ('mocap', MOCAP_FIELDS),
+                             ('truth', TRUTH_FIELDS), ('setpoint', SETPOINT_FIELDS), ('label', LABEL_FIELDS)):
+            a = self._arrays(name, len(fields))
             a = a[:, :, i] if a.ndim == 3 else a
-            return a[a[:, 0] < n_end * self.dt_s - 1e-9 * self.dt_s]
-
-        imu, mot = arr('imu', 7), arr('motors', 5)
-        moc, tru, sp, lab = arr('mocap', 9), arr('truth', 14), arr('setpoint', 5), arr('label', 12)
-        moc = moc[moc[:, 8] > 0.5]
-        lat = self._mocap_latency_steps * self.dt_s
-        platform = self._platforms[i] if self._batch else self.platform
-        release = self.payload_release_s[i] if self._batch else self.payload_release_s
-        return FlightLog(
-            t_s=tru[:, 0].copy(),
-            imu=ImuLog(imu[:, 0].copy(), imu[:, 1:4].copy(), imu[:, 4:7].copy()),
-            mocap=MocapLog(moc[:, 0].copy(), moc[:, 0] + lat, moc[:, 1:4].copy(), moc[:, 4:8].copy()),
-            motors=MotorLog(mot[:, 0].copy(), mot[:, 1:5].copy()),
-            setpoint=SetpointLog(sp[:, 0].copy(), sp[:, 1:4].copy(), sp[:, 4].copy()),
-            truth=TruthLog(tru[:, 0].copy(), tru[:, 1:4].copy(), tru[:, 4:7].copy(), tru[:, 7:11].copy(),
-                           tru[:, 11:14].copy()),
-            label=LabelLog(lab[:, 0].copy(), lab[:, 1].astype(np.int64), lab[:, 2:5].copy(), lab[:, 5:8].copy(),
-                           lab[:, 8:11].copy(), lab[:, 11] > 0.5),
-            platform=platform, scenario=sc, seed=seed,
-            payload_release_s=release if release is None or release <= sc.duration_s else None)
+            rows[name] = a[a[:, 0] < n_end * self.dt_s - 1e-9 * self.dt_s]
+        return flight_log_from_rows(rows, self._mocap_latency_steps * self.dt_s,
+                                    self._platforms[i] if self._batch else self.platform, sc, seed,
+                                    self.payload_release_s[i] if self._batch else self.payload_release_s)
 
 
 class BatchSimulator(Simulator):
@@ -575,8 +465,6 @@ class BatchSimulator(Simulator):
         return [self._flight_log(i, seeds[i]) for i in range(len(self._inputs))]
 
 
-
-
 def _resolve_platform(platform: Platform | str | dict | None, scenario: Scenario) -> Platform:
     """The platform object for ``scenario`` (its own when None), with the scenario's payload override and checks."""
     platform = load_platform(scenario.platform if platform is None else platform)
@@ -596,12 +484,4 @@ def run_scenario(scenario: Scenario | str | dict, seed: int = 0, platform: Platf
     return sim.flight_log(seed=seed)
 
 
-def interaction_at(log: FlightLog, t_s: float) -> Interaction:
-    """Ground-truth label of ``log`` at time ``t_s`` (nearest earlier label sample)."""
-    i = int(np.searchsorted(log.label.stamp_s, t_s, side='right')) - 1
-    return Interaction(int(log.label.interaction[max(i, 0)]))
-
-
-__all__ = ['BatchSimulator', 'CHANNEL_PITCH', 'CHANNEL_ROLL', 'CHANNEL_Z', 'FlightLog', 'ImuLog', 'LabelLog',
-           'MocapLog', 'MotorLog',
-           'SetpointLog', 'Simulator', 'TruthLog', 'interaction_at', 'run_scenario']
+__all__ = ['BatchSimulator', 'CHANNEL_PITCH', 'CHANNEL_ROLL', 'CHANNEL_Z', 'FlightLog', 'Simulator', 'run_scenario']
