@@ -1,4 +1,4 @@
-"""Sensor error processes, drawn ahead in vectorised blocks from seeded generators.
+"""The IMU and motion capture: measurement models and their error processes (drawn ahead in seeded blocks).
 
 IMU: white noise from the continuous noise densities (sigma_d = density * sqrt(rate)), a turn-on bias
 per axis, a bias random walk, and motor vibration while armed: a broadband part (white, or low-passed
@@ -6,7 +6,7 @@ at ``vibration_corner_hz``) and a narrow-band part around the rotors' frequency 
 process, bandwidth ``vibration_bandwidth_hz``; calibrated to the real QDrone's hover spectrum,
 doc/simulator.md). The vibration frequency is fixed per flight (it does not follow the rotor speed). The
 IMU is sampled at the centre of mass with no scale-factor, quantisation or temperature effects (its
-mounting misalignment is applied by the simulator, ``ImuParams.mounting_rpy_rad``), and no anti-alias
+mounting misalignment is applied by :class:`Imu`, ``ImuParams.mounting_rpy_rad``), and no anti-alias
 filter.
 
 Motion capture: white position noise and a small random attitude rotation per sample, a fixed
@@ -161,6 +161,8 @@ class MotionCapture:
         self.latency_steps = latency_steps
         self._sqrt = sqrt
         self._pending: deque = deque()
+        # Step at which the oldest sample in flight arrives (checked every physics step, so not a call).
+        self.next_arrival_k: float = math.inf
 
     def capture(self, k: int, t_s: float, state: VehicleState, error: Any) -> tuple:
         """Sample the pose at step ``k``: (t, px, py, pz, qw, qx, qy, qz, valid); queued for delivery.
@@ -178,7 +180,9 @@ class MotionCapture:
         mz = qz + qw * hz + qx * hy - qy * hx
         inv = 1.0 / self._sqrt(mw * mw + mx * mx + my * my + mz * mz)
         sample = (t_s, px + nm[0], py + nm[1], pz + nm[2], mw * inv, mx * inv, my * inv, mz * inv, nm[6])
-        self._pending.append((k + self.latency_steps, sample))
+        pending = self._pending
+        pending.append((k + self.latency_steps, sample))
+        self.next_arrival_k = pending[0][0]
         return sample
 
     def arrivals(self, k: int) -> list[tuple] | None:
@@ -189,4 +193,5 @@ class MotionCapture:
         arrived = []
         while pending and pending[0][0] <= k:
             arrived.append(pending.popleft()[1])
+        self.next_arrival_k = pending[0][0] if pending else math.inf
         return arrived

@@ -276,8 +276,8 @@ class Simulator:
             if record:
                 self._rec['mocap'].append(sample)
         controller = self.controller
-        arrived = self.mocap.arrivals(k)
-        if arrived is not None:
+        if k >= self.mocap.next_arrival_k:
+            arrived = self.mocap.arrivals(k)
             for sample in arrived:
                 controller.measure(sample)
             self.mocap_out = arrived if self._batch else [s[:8] for s in arrived if s[8]]
