@@ -8,7 +8,7 @@ into vehicle dynamics, controller, actuators and sensors (commit 7682aa2), with:
 Each flight below exercises a part of the step (person forces and torques, setpoint moves, Dryden wind,
 payload release and re-attach, battery sag, thrust and climb-rate noise, IMU noise and vibration, mocap
 noise/latency/dropouts, ``set_z_gains``, hold-position, overrides, the unarmed branch, a 2 kHz physics
-rate, the batch step on arrays). Every array that a caller can see is compared: the live per-step outputs
+rate, dead times between physics steps, the batch step on arrays). Every array that a caller can see is compared: the live per-step outputs
 (``imu_out``, ``motor_out``, ``mocap_out``, ``truth_out``, ``label_out``, ``setpoint_out``), periodic
 ``state()`` snapshots and every array of the flight log. The golden holds a SHA-256 digest of each
 array's raw float64 bytes (and its shape), so equality is ``np.array_equal``, not closeness, plus every
@@ -161,6 +161,13 @@ def flight_fast_no_tilt() -> dict[str, np.ndarray]:
     return _single(p, sc, 4)
 
 
+def flight_fractional_dead_times() -> dict[str, np.ndarray]:
+    """Dead times between steps for the motors too (the profiles' 10 ms is a whole number of steps at 1 and 2 kHz)."""
+    p = replace(load_platform('qdrone'), motor_dead_time_s=0.0103, z_command_delay_s=0.0503)
+    return _single(p, {'name': 'fractional', 'platform': 'qdrone', 'duration_s': 2.5,
+                       'events': [{'type': 'pull', 't_s': 0.5, 'duration_s': 1.0, 'magnitude_n': 4.0}]}, 9)
+
+
 def flight_ideal() -> dict[str, np.ndarray]:
     """No sensor noise, ideal vehicle (the branches that switch the imperfections off)."""
     return _single('qdrone', {'name': 'ideal', 'duration_s': 3.0, 'sensor_noise': False, 'ideal_vehicle': True,
@@ -195,7 +202,8 @@ def flight_batch_payload() -> dict[str, np.ndarray]:
 
 FLIGHTS = {f.__name__[len('flight_'):]: f for f in (flight_mixed, flight_windy_handover, flight_live_payload,
                                                      flight_hold_recorded, flight_unarmed, flight_fast_no_tilt,
-                                                     flight_ideal, flight_batch_qdrone, flight_batch_payload)}
+                                                     flight_fractional_dead_times, flight_ideal, flight_batch_qdrone,
+                                                     flight_batch_payload)}
 
 
 def _digest(a: np.ndarray) -> str:
