@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hdi_detector import bag_io
+from hdi_detector.rosio import bag as bag_io
 from hdi_detector.features.compute import yaw_from_q
 from hdi_detector.features.extractor import DEFAULT_RATE_HZ, FeatureExtractor, FeatureStep
 from hdi_detector.interactions import CLASS_NAMES

@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from hdi_detector.bag_io import BagError
+from hdi_detector.rosio.bag import BagError
 from hdi_detector.system.playback import message_class
 
 
@@ -46,8 +46,8 @@ def flight_bag(tmp_path_factory):
 
 def _copy_bag(src, dst, keep=lambda m: True, retype=None):
     """Copy a bag's raw messages (``keep`` filters them; ``retype`` maps a topic to another type name)."""
-    from hdi_detector.bag_io import BagWriter
-    from hdi_detector.system.playback import iter_bag
+    from hdi_detector.rosio.bag import BagWriter
+    from hdi_detector.rosio.bag import iter_messages as iter_bag
 
     retype = retype or {}
     with BagWriter(dst) as writer:
@@ -58,9 +58,9 @@ def _copy_bag(src, dst, keep=lambda m: True, retype=None):
 
 
 def test_replay_eval_refuses_unlabelled_wrongly_typed_and_empty_bags(flight_bag, tmp_path, capsys) -> None:
-    from hdi_detector.bag_io import BagWriter
+    from hdi_detector.rosio.bag import BagWriter
     from hdi_detector.pipeline import read_streams
-    from hdi_detector.system.playback import iter_bag
+    from hdi_detector.rosio.bag import iter_messages as iter_bag
     from hdi_detector.system.replay_eval import main
 
     unlabelled = _copy_bag(flight_bag, tmp_path / 'unlabelled', keep=lambda m: 'ground_truth' not in m.topic)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 
-from hdi_detector import bag_io
+from hdi_detector.rosio import bag as bag_io
 
 CUSTOM_TYPES = sorted(p.stem for p in bag_io.find_msg_dir().glob('*.msg'))
 
@@ -169,7 +169,7 @@ COLUMNAR_TYPES = ['sensor_msgs/msg/Imu', 'geometry_msgs/msg/PoseStamped', 'nav_m
 
 @pytest.mark.parametrize('msgtype', COLUMNAR_TYPES)
 def test_columnar_decode_equals_message_by_message(msgtype):
-    from hdi_detector.cdr_columns import decode_columns
+    from hdi_detector.rosio.cdr import decode_columns
 
     store = bag_io.typestore()
     raws = []
@@ -191,7 +191,7 @@ def test_columnar_decode_equals_message_by_message(msgtype):
 
 
 def test_columnar_decode_refuses_unequal_layouts():
-    from hdi_detector.cdr_columns import decode_columns
+    from hdi_detector.rosio.cdr import decode_columns
 
     store = bag_io.typestore()
     msgtype = 'geometry_msgs/msg/PoseStamped'
@@ -213,7 +213,7 @@ def test_fast_mcap_reader_equals_rosbags(monkeypatch):
 
 
 def test_fast_mcap_reader_refuses_a_truncated_file(tmp_path):
-    from hdi_detector.mcap_fast import McapFormatError, read_mcap_messages
+    from hdi_detector.rosio.mcap import McapFormatError, read_mcap_messages
 
     src = next((Path(__file__).resolve().parents[1] / 'bags' / 'twist').glob('*.mcap'))
     cut = tmp_path / 'cut.mcap'

@@ -137,7 +137,7 @@ def test_generate_progress_reports_simulated_seconds_and_changes_no_bag(tmp_path
     """The chunked run that reports progress writes the same bags as one run, and reports every flight-second."""
     from queue import SimpleQueue
 
-    from hdi_detector import bag_io
+    from hdi_detector.rosio import bag as bag_io
     from hdi_detector.sim.generate import RANGES, _batch_job, random_flight
 
     def job(out: Path, queue):

@@ -13,7 +13,8 @@ import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 
-from hdi_detector import bag_io
+from hdi_detector.rosio import bag as bag_io
+from hdi_detector.rosio.stamps import stamp_ns
 
 REPO = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.executable).parent
@@ -75,7 +76,7 @@ def test_installed_executable_runs_from_colcon_install(colcon_install: Path, tmp
                 header=bag_io.header_msg(1.0 + 0.01 * k), interaction=2, interaction_name='twist',
                 class_names=['none', 'twist'], probabilities=bag_io.np.array([0.5, 0.5], dtype='float32'),
                 consecutive_steps=k + 1, confirmation_steps=3, confirmed=k >= 2, model_id='m')
-            writer.write('/detection', 'hdi_detector_msgs/msg/Detection', msg, bag_io.stamp_ns(1.0 + 0.01 * k))
+            writer.write('/detection', 'hdi_detector_msgs/msg/Detection', msg, stamp_ns(1.0 + 0.01 * k))
 
     node = rclpy.create_node('colcon_listener', context=rclpy_context)
     got: list[Detection] = []

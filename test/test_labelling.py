@@ -53,8 +53,9 @@ def test_timeline_and_labels_at_agree_with_how_train_reads_labels():
 
 def _copy_with_button(src: Path, dst: Path, presses: list[tuple[float, float]]) -> None:
     """``src`` plus a std_msgs/Bool button at 50 Hz, held during ``presses`` (seconds from the first IMU stamp)."""
-    from hdi_detector.bag_io import BagWriter, read_bag, stamp_ns, typestore
-    from hdi_detector.system.playback import iter_bag
+    from hdi_detector.rosio.bag import BagWriter, read_bag, typestore
+    from hdi_detector.rosio.bag import iter_messages as iter_bag
+    from hdi_detector.rosio.stamps import stamp_ns
     imu = read_bag(src, topics=['imu/data_raw'], fields=['header.stamp'])['imu/data_raw']
     t0, offset = float(imu.stamp_s[0]), float(np.median(imu.stamp_s - imu.recv_s))
     bool_type = typestore().types['std_msgs/msg/Bool']

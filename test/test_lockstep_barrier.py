@@ -7,7 +7,9 @@ import struct
 import pytest
 
 from hdi_detector.nodes.lockstep import Ack, Barrier
-from hdi_detector.system.playback import RecordedMessage, header_stamp_ns, lockstep_batches
+from hdi_detector.rosio.bag import RecordedMessage
+from hdi_detector.rosio.stamps import header_stamp_ns
+from hdi_detector.system.playback import lockstep_batches
 
 MS = 1_000_000
 

@@ -47,7 +47,7 @@ def test_plotting_doc_table_matches_the_default_model():
 
 
 def test_generator_bags_store_absolute_topic_names(tmp_path):
-    from hdi_detector.bag_io import read_bag
+    from hdi_detector.rosio.bag import read_bag
     from hdi_detector.sim.bag import write_flight_bag
     from hdi_detector.sim.scenario import load_scenario
     from hdi_detector.sim.simulator import run_scenario

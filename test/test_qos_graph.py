@@ -18,7 +18,7 @@ from hdi_detector.nodes.qos import TOPIC_QOS
 from hdi_detector.system.bringup import ONBOARD_NODES, onboard_specs
 from hdi_detector.system.playback import message_class
 from hdi_detector.system.processes import NodeSpec, ProcessGroup, wait_for
-from hdi_detector.system.topics import ALL_TOPICS
+from hdi_detector.rosio.topics import ALL_TOPICS
 
 ROOT = Path(__file__).resolve().parents[1]
 RELIABILITY = {'reliable': ReliabilityPolicy.RELIABLE, 'best_effort': ReliabilityPolicy.BEST_EFFORT}

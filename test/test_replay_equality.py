@@ -17,8 +17,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hdi_detector import bag_io, mcap_fast
-from hdi_detector.cdr_columns import decode_columns
+from hdi_detector.rosio import bag as bag_io
+from hdi_detector.rosio import mcap as mcap_fast
+from hdi_detector.rosio.cdr import decode_columns
 from hdi_detector.detection import StreamingDetector
 from hdi_detector.estimation import Estimator
 from hdi_detector.features.extractor import FeatureExtractor

@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from hdi_detector import bag_io
+from hdi_detector.rosio import bag as bag_io
 from hdi_detector.interactions import Interaction
 from hdi_detector.sim import Simulator, run_scenario
 from hdi_detector.sim import bag as simbag
@@ -44,7 +44,7 @@ def test_flight_bag_round_trip(flight, tmp_path):
     assert np.allclose(bag['motor_commands']['commands'], flight.motors.commands, atol=1e-7)
     odom = bag['ground_truth/odom']
     q = flight.truth.q_wxyz
-    v_body = simbag._rotate_world_to_body(q, flight.truth.velocity_mps)
+    v_body = np.einsum('nji,nj->ni', _rotation(q), flight.truth.velocity_mps)   # R(q)^T v
     assert np.allclose(odom['twist.twist.linear.x'], v_body[:, 0]) and odom.messages[0].child_frame_id == 'base_link'
     assert np.allclose(np.linalg.norm(v_body, axis=1), np.linalg.norm(flight.truth.velocity_mps, axis=1))
     lab = bag['ground_truth/interaction']
@@ -58,19 +58,34 @@ def test_flight_bag_round_trip(flight, tmp_path):
     assert np.allclose(2 * np.arctan2(sp['pose.orientation.z'], sp['pose.orientation.w']), 0.7)
 
 
-def test_bulk_mcap_writer_equals_message_by_message(flight, tmp_path, monkeypatch):
-    simbag.write_flight_bag(flight, tmp_path / 'bulk', compress=False)
+def test_bag_messages_equal_rosbags_serialisation(flight, tmp_path):
+    """Template-encoded messages are byte for byte what rosbags serialises; zstd chunks change nothing but size."""
+    simbag.write_flight_bag(flight, tmp_path / 'plain', compress=False)
     simbag.write_flight_bag(flight, tmp_path / 'zstd')
-    monkeypatch.setattr(simbag, '_bulk_write_mcap', lambda *a, **k: False)
-    simbag.write_flight_bag(flight, tmp_path / 'slow')
-    slow = bag_io.read_bag(tmp_path / 'slow')
-    for name in ('bulk', 'zstd'):
-        got = bag_io.read_bag(tmp_path / name)
-        for topic, arrays in slow.items():
-            assert got[topic].raw == arrays.raw, (name, topic)
-            assert np.array_equal(got[topic].recv_s, arrays.recv_s)
-    size = {n: sum(f.stat().st_size for f in (tmp_path / n).iterdir()) for n in ('bulk', 'zstd')}
-    assert size['zstd'] < size['bulk'] / 2
+    plain = bag_io.read_bag(tmp_path / 'plain')
+    store = bag_io.typestore()
+    for topic, arrays in plain.items():
+        for raw in list(arrays.raw)[::97]:
+            assert store.serialize_cdr(store.deserialize_cdr(raw, arrays.msgtype), arrays.msgtype) == raw, topic
+    got = bag_io.read_bag(tmp_path / 'zstd')
+    for topic, arrays in plain.items():
+        assert got[topic].raw == arrays.raw, topic
+        assert np.array_equal(got[topic].recv_s, arrays.recv_s)
+    # rosbags' own reader (CRC and summary checks) gives the same messages in the same order
+    from rosbags.rosbag2 import Reader
+    with Reader(tmp_path / 'zstd') as reader:
+        n = sum(1 for _ in reader.messages())
+    assert n == sum(len(a) for a in plain.values())
+    size = {n: sum(f.stat().st_size for f in (tmp_path / n).iterdir()) for n in ('plain', 'zstd')}
+    assert size['zstd'] < size['plain'] / 2
+
+
+def _rotation(q_wxyz: np.ndarray) -> np.ndarray:
+    """Rotation matrices (n, 3, 3) of unit quaternions [w, x, y, z]."""
+    w, x, y, z = q_wxyz.T
+    return np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+                     np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+                     np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], -2)
 
 
 def test_batch_simulator_matches_single_flights():

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from conftest import TEST_DOMAIN_ID
-from hdi_detector.bag_io import read_bag
+from hdi_detector.rosio.bag import read_bag
 from hdi_detector.interactions import Interaction
 from hdi_detector.system.demo import run_flight
 from hdi_detector.system.timeline import build_timeline, handover_verdict

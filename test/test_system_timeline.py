@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hdi_detector.bag_io import TopicArrays
+from hdi_detector.rosio.bag import TopicArrays
 from hdi_detector.interactions import Interaction
 from hdi_detector.system.timeline import build_timeline, format_timeline, handover_verdict, label_segments, plot_flight
 

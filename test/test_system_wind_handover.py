@@ -8,7 +8,7 @@ from __future__ import annotations
 import pytest
 
 from conftest import TEST_DOMAIN_ID
-from hdi_detector.bag_io import read_bag
+from hdi_detector.rosio.bag import read_bag
 from hdi_detector.system.demo import run_flight
 from hdi_detector.system.timeline import build_timeline, handover_verdict
 

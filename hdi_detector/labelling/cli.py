@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from hdi_detector import cli
-from hdi_detector.bag_io import BagError
+from hdi_detector.rosio.bag import BagError
 from hdi_detector.interactions import Interaction
 from hdi_detector.labelling.ranges import (LabelError, LabelRange, check_ranges, label_timeline, labels_at,
                                            load_ranges_file, parse_range, ranges_from_button)
@@ -74,7 +74,7 @@ def _button_spec(spec: str) -> tuple[str, int | None, Interaction]:
 
 def button_ranges(bag: Path, specs: list[str], args: argparse.Namespace, to_header_s: float) -> list[LabelRange]:
     """Ranges from the button topics of ``bag``, in header-stamp seconds."""
-    from hdi_detector.bag_io import read_bag
+    from hdi_detector.rosio.bag import read_bag
     out: list[LabelRange] = []
     for spec in specs:
         topic, index, interaction = _button_spec(spec)
@@ -98,7 +98,7 @@ def button_ranges(bag: Path, specs: list[str], args: argparse.Namespace, to_head
 
 def _bag_times(bag: Path) -> tuple[float, float, float]:
     """(first and last imu/data_raw header stamp [s], header minus receive time [s]) of ``bag``."""
-    from hdi_detector.bag_io import read_bag
+    from hdi_detector.rosio.bag import read_bag
     imu = read_bag(bag, topics=[TIME_TOPIC], fields=['header.stamp'])[TIME_TOPIC]
     if len(imu) == 0:
         raise LabelError(f'{bag}: {TIME_TOPIC} has no message; the flight time base comes from it')
@@ -107,8 +107,8 @@ def _bag_times(bag: Path) -> tuple[float, float, float]:
 
 def label_bag(bag: Path, out: Path, ranges: list[LabelRange], args: argparse.Namespace) -> tuple[list[LabelRange], float]:
     """Write ``out``: every message of ``bag`` plus the label transitions; returns (ranges in header time, t0)."""
-    from hdi_detector.bag_io import BagWriter, bag_topics, header_msg, stamp_ns, typestore
-    from hdi_detector.system.playback import iter_bag
+    from hdi_detector.rosio.bag import BagWriter, bag_topics, header_msg, iter_messages, typestore
+    from hdi_detector.rosio.stamps import stamp_ns
     t0, t_end, to_header_s = _bag_times(bag)
     base = 0.0 if args.absolute else t0
     ranges = [r.shifted(base) for r in ranges] + button_ranges(bag, args.button, args, to_header_s)
@@ -127,7 +127,7 @@ def label_bag(bag: Path, out: Path, ranges: list[LabelRange], args: argparse.Nam
         labels.append((stamp_ns(s - to_header_s), msg))    # logged when the bag would have received it
     with BagWriter(out, storage=args.storage) as writer:
         k = 0
-        for rec in iter_bag(bag):
+        for rec in iter_messages(bag):
             if rec.topic.lstrip('/') == LABEL_TOPIC.lstrip('/'):
                 continue                                          # --replace: the old labels go
             while k < len(labels) and labels[k][0] <= rec.stamp_ns:

@@ -36,7 +36,7 @@ from hdi_detector.nodes.diagnostics import Diagnostics
 from hdi_detector.nodes.node_main import run_node
 from hdi_detector.mavlink.bridge import (AttitudeSample, BridgeConfig, ImuSample, LinkEvent, LinkState, MavlinkBridge,
                                          MotorSample, PoseSample, SetpointSample)
-from hdi_detector.mavlink.cdr_patch import IMU_FIELDS, MOTOR_FIELDS, POSE_FIELDS, StampedCdrTemplate
+from hdi_detector.rosio.cdr import CdrTemplate, fielddefs_from_rclpy, rclpy_msgtype
 from hdi_detector.mavlink.motors import PX4_QUAD_X_SPIN_MAP
 from hdi_detector_msgs.msg import MotorCommands
 
@@ -201,11 +201,11 @@ class MavlinkBridgeNode(Node):
         self._setpoint.header.frame_id = self._world_frame_id
         self._motors = MotorCommands()
         self._motors.header.frame_id = self._frame_id
-        # High-rate topics publish pre-serialised CDR with the numbers patched in (cdr_patch): measured here
-        # 27 us per Imu instead of 60 to 180 us through the message object.
-        self._fast_imu = self._fast_template(Imu, self._imu, self._frame_id, 8, IMU_FIELDS)
-        self._fast_pose = self._fast_template(PoseStamped, self._pose, self._world_frame_id, 8, POSE_FIELDS)
-        self._fast_motors = self._fast_template(MotorCommands, self._motors, self._frame_id, 4, MOTOR_FIELDS)
+        # High-rate topics publish pre-serialised CDR with the numbers written in (rosio.cdr.CdrTemplate):
+        # measured here 27 us per Imu instead of 60 to 180 us through the message object.
+        self._fast_imu = self._fast_template(Imu, self._imu, ('angular_velocity', 'linear_acceleration'))
+        self._fast_pose = self._fast_template(PoseStamped, self._pose, ('pose.position', 'pose.orientation'))
+        self._fast_motors = self._fast_template(MotorCommands, self._motors, ('commands',))
 
         self._running = True
         self._thread = threading.Thread(target=self._reader, name='mavlink_reader', daemon=True)
@@ -243,11 +243,11 @@ class MavlinkBridgeNode(Node):
                 self.get_logger().error(f'reader error: {exc!r}', throttle_duration_sec=5.0)
                 time.sleep(self._poll_timeout_s)
 
-    def _fast_template(self, msg_type, template_msg, frame_id: str, alignment: int,
-                       fields) -> StampedCdrTemplate | None:
-        """A checked CDR template (deserialising a patched probe must give the probe back), else None."""
+    def _fast_template(self, msg_type, template_msg, fields: tuple[str, ...]) -> CdrTemplate | None:
+        """A checked CDR template (deserialising a filled probe must give the probe back), else None."""
         try:
-            template = StampedCdrTemplate(serialize_message(template_msg), frame_id, alignment, fields)
+            template = CdrTemplate(fielddefs_from_rclpy(msg_type), rclpy_msgtype(msg_type),
+                                   serialize_message(template_msg), fields)
             if _probe_matches(deserialize_message(template.fill(_PROBE_NS, *_PROBES[msg_type]), msg_type), msg_type):
                 return template
         except Exception as exc:  # noqa: BLE001 - any surprise in the layout: publish the ordinary way

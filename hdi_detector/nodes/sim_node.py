@@ -440,7 +440,7 @@ class SimNode(LockstepStepping, Node):
         """A BagWriter recording every publication of this node (its publishers' publish wrapped)."""
         from rclpy.serialization import serialize_message
 
-        from hdi_detector.bag_io import BagWriter
+        from hdi_detector.rosio.bag import BagWriter
 
         writer = BagWriter(path)
         writer.open()

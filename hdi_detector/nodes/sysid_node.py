@@ -64,7 +64,7 @@ from std_srvs.srv import Trigger  # noqa: E402
 from hdi_detector.artifact.meta import ArtifactError, read_meta  # noqa: E402
 from hdi_detector.health import RateCheck  # noqa: E402
 from hdi_detector.nodes.diagnostics import Diagnostics  # noqa: E402
-from hdi_detector.stamps import ros_time  # noqa: E402 - not bag_io: it loads the bag library (~10 MB)
+from hdi_detector.rosio.stamps import ros_time  # noqa: E402 - not rosio.bag: it loads the bag library (~10 MB)
 from hdi_detector.nodes.node_main import run_node  # noqa: E402
 from hdi_detector.sysid.dnn_mrft import DEFAULT_MODEL, DnnMrftModel  # noqa: E402
 from hdi_detector.nodes.param_setter import GainHandover, ParamSetter  # noqa: E402

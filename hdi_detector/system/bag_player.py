@@ -22,10 +22,11 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
-from hdi_detector.bag_io import BagError, bag_topics
+from hdi_detector.rosio.bag import BagError, bag_topics, iter_messages
 from hdi_detector.nodes import lockstep as ls
-from hdi_detector.system.playback import Pacer, header_stamp_ns, iter_bag, lockstep_batches, message_class
-from hdi_detector.system.topics import BEST_EFFORT_TOPICS
+from hdi_detector.rosio.stamps import header_stamp_ns
+from hdi_detector.system.playback import Pacer, lockstep_batches, message_class
+from hdi_detector.rosio.topics import BEST_EFFORT_TOPICS
 
 EXIT_LOCKSTEP_TIMEOUT = 3
 
@@ -104,7 +105,7 @@ class BagPlayer(Node):
             if not self.topics or topic in {t.lstrip('/') for t in self.topics}:
                 self.publisher_for('/' + topic, msgtype)
         self._wait_for_subscribers()
-        messages = iter_bag(self.bag, self.topics)
+        messages = iter_messages(self.bag, self.topics)
         if self.get_parameter('lockstep').value:
             return self._play_lockstep(messages)
         pacer = None

@@ -24,13 +24,13 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 
 from hdi_detector import cli
-from hdi_detector.bag_io import read_bag
+from hdi_detector.rosio.bag import read_bag
 from hdi_detector.nodes import lockstep as ls
 from hdi_detector.ros_env import enforce_loopback
 from hdi_detector.system.bringup import ONBOARD_NODES, SENSOR_SUBSCRIBERS, onboard_specs, platform_params_file, sim_specs
 from hdi_detector.system.playback import merge_bags
 from hdi_detector.system.processes import NodeSpec, ProcessGroup, wait_for
-from hdi_detector.system.topics import FLIGHT_RECORD_TOPICS, GROUND_TRUTH_TOPICS, SENSOR_TOPICS
+from hdi_detector.rosio.topics import FLIGHT_RECORD_TOPICS, GROUND_TRUTH_TOPICS, SENSOR_TOPICS
 from hdi_detector.system.timeline import build_timeline, format_timeline, handover_verdict, plot_flight
 
 DEFAULT_SCENARIO = 'demo_handover'

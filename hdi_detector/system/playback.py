@@ -1,6 +1,7 @@
 """Pure logic of the bag player: a time-ordered, paced stream of a bag's raw messages.
 
-Here, where ``ros2 bag play`` is not installed, the ``bag_player`` node publishes these into the
+Bags are read through the facade (:func:`hdi_detector.rosio.bag.iter_messages`). Here, where ``ros2 bag play``
+is not installed, the ``bag_player`` node publishes these into the
 live graph with ``/clock``; on a real install ``ros2 bag play --clock`` serves the same purpose.
 """
 from __future__ import annotations
@@ -10,43 +11,11 @@ import importlib
 import importlib.util
 import os
 import re
-import struct
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass
 from pathlib import Path
 
-from rosbags.rosbag2 import Reader
-
-from hdi_detector.bag_io import BagError
-
-
-@dataclass(frozen=True)
-class RecordedMessage:
-    """One message as recorded: topic, ROS type, bag receive time [ns] and raw CDR bytes."""
-
-    topic: str
-    msgtype: str
-    stamp_ns: int
-    data: bytes
-
-
-def iter_bag(path: str | Path, topics: Iterable[str] = ()) -> Iterator[RecordedMessage]:
-    """Yield the bag's messages in recorded (receive-time) order; ``topics`` empty means all."""
-    path = Path(path)
-    wanted = {t.lstrip('/') for t in topics}
-    try:
-        with Reader(path) as reader:
-            conns = [c for c in reader.connections if not wanted or c.topic.lstrip('/') in wanted]
-            missing = wanted - {c.topic.lstrip('/') for c in conns}
-            if missing:
-                raise BagError(f'{path}: topics not in bag: {sorted(missing)}')
-            for conn, t_ns, data in reader.messages(connections=conns):
-                yield RecordedMessage(conn.topic, conn.msgtype, t_ns, bytes(data))
-    except BagError:
-        raise
-    except Exception as err:
-        raise BagError(f'{path}: cannot read bag ({type(err).__name__}: {err})') from err
-
+from hdi_detector.rosio.bag import BagError, BagWriter, RecordedMessage, iter_messages
+from hdi_detector.rosio.stamps import header_stamp_ns
 
 _MSG_TYPE = re.compile(r'^([a-z][a-z0-9_]*)/msg/([A-Z][A-Za-z0-9]*)$')
 
@@ -90,13 +59,6 @@ class Pacer:
 # Lock-step replay order at equal header stamps (the offline path's, hdi_detector.pipeline.merged_order): inputs
 # stamped at a boundary before the state that closes it, a mocap fix before the IMU sample of the same instant.
 _TIE_RANK = {'setpoint': 0, 'motor_commands': 1, 'mocap/pose': 2, 'imu/data_raw': 3}
-_HEADER_STAMP = struct.Struct('<iI')   # std_msgs/Header.stamp: the first field, after the 4-byte CDR encapsulation
-
-
-def header_stamp_ns(data: bytes) -> int:
-    """The header stamp of a raw CDR message whose first field is a std_msgs/Header [ns]."""
-    sec, nanosec = _HEADER_STAMP.unpack_from(data, 4)
-    return sec * 1_000_000_000 + nanosec
 
 
 def lockstep_batches(messages: Iterable[RecordedMessage], step_ns: int) -> Iterator[tuple[int, list[RecordedMessage]]]:
@@ -128,10 +90,8 @@ def merge_bags(sources: Iterable[str | Path], target: str | Path) -> dict[str, i
     messages per topic."""
     import heapq
 
-    from hdi_detector.bag_io import BagWriter
-
     counts: dict[str, int] = {}
-    streams = [iter_bag(p) for p in sources]
+    streams = [iter_messages(p) for p in sources]
     with BagWriter(target) as writer:
         for rec in heapq.merge(*streams, key=lambda r: r.stamp_ns):
             topic = '/' + rec.topic.lstrip('/')

@@ -22,9 +22,9 @@ from pathlib import Path
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
-from hdi_detector.bag_io import BagError, BagWriter
+from hdi_detector.rosio.bag import BagError, BagWriter
 from hdi_detector.system.playback import message_class
-from hdi_detector.system.topics import ALL_TOPICS, BEST_EFFORT_TOPICS, LATCHED_TOPICS
+from hdi_detector.rosio.topics import ALL_TOPICS, BEST_EFFORT_TOPICS, LATCHED_TOPICS
 
 DEFAULT_QUEUE_DEPTH = 20000
 WAIT_TIMEOUT_NS = 50_000_000

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from hdi_detector import cli
-from hdi_detector.bag_io import BagError
+from hdi_detector.rosio.bag import BagError
 
 
 @dataclass

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hdi_detector.bag_io import TopicArrays
+from hdi_detector.rosio.bag import TopicArrays
 from hdi_detector.interactions import Interaction
 from hdi_detector.learning.metrics import true_events
 

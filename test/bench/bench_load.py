@@ -53,7 +53,7 @@ def _node_dict(log: str, key: str) -> dict:
 
 def agreement(bag: Path) -> tuple[float, int, list[float]]:
     """(share of offline steps whose live class is the same, offline steps, stamps that differ or are missing)."""
-    from hdi_detector.bag_io import read_bag
+    from hdi_detector.rosio.bag import read_bag
     from hdi_detector.learning.artifact import load_artifact
     from hdi_detector.system.replay_eval import replay_bag
 

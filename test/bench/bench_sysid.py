@@ -190,7 +190,7 @@ def bench_dds(platforms: list[str], rtf: float, runs: int, relay: str) -> None:
     import re
     import tempfile
 
-    from hdi_detector.bag_io import read_bag
+    from hdi_detector.rosio.bag import read_bag
     from hdi_detector.nodes.sysid_node import start_action
     from hdi_detector.sim import load_platform, z_channel_linearisation
     from hdi_detector.system.demo import run_flight

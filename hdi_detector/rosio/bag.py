@@ -1,10 +1,13 @@
-"""rosbag2 I/O for the whole project: the one module that talks to ``rosbags``.
+"""rosbag2 I/O for the whole project: the facade every bag access goes through, the one module that imports
+``rosbags`` (and only its public API: ``rosbags.rosbag2`` Reader / Writer, ``rosbags.typesys``).
 
 - :func:`typestore` is a ROS 2 Jazzy typestore with the ``hdi_detector_msgs`` types
   registered from their ``.msg`` files.
-- :class:`BagWriter` writes rosbag2 bags (MCAP by default, SQLite3 on request).
+- :class:`BagWriter` writes rosbag2 bags (MCAP by default, zstd chunks on request; SQLite3 on request).
 - :func:`read_bag` reads a bag back into numpy arrays per topic, on the
-  ``header.stamp`` time base (the bag's receive time is kept as ``recv_s``).
+  ``header.stamp`` time base (the bag's receive time is kept as ``recv_s``); plain MCAP bags are read by
+  :mod:`hdi_detector.rosio.mcap` and decoded column-wise by :mod:`hdi_detector.rosio.cdr`.
+- :func:`iter_messages` yields a bag's raw messages in recorded order (the bag player, merging bags).
 
 There is no rosbag2 on these machines; bags written here open with ``ros2 bag``
 on a real Jazzy install and vice versa.
@@ -22,13 +25,13 @@ from typing import Any
 import numpy as np
 import yaml
 from rosbags.interfaces import Connection
-from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.rosbag2 import CompressionFormat, CompressionMode, Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
-from hdi_detector.cdr_columns import decode_columns, decode_rows
-from hdi_detector.mcap_fast import McapFormatError, TopicMessages, read_mcap
-from hdi_detector.stamps import ros_time, stamp_ns  # noqa: F401 - re-exported: bag_io's stamp helpers
+from hdi_detector.rosio.cdr import decode_columns, decode_rows
+from hdi_detector.rosio.mcap import McapFormatError, TopicMessages, read_mcap
+from hdi_detector.rosio.stamps import ros_time
 
 MSGS_PACKAGE = 'hdi_detector_msgs'
 _YAML_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)  # libyaml: 10x faster on metadata.yaml
@@ -46,7 +49,7 @@ def _msg_dirs() -> Iterator[Path]:
         if prefix:
             yield Path(prefix) / 'share' / MSGS_PACKAGE / 'msg'
     yield Path(sys.prefix) / 'share' / MSGS_PACKAGE / 'msg'
-    yield Path(__file__).resolve().parents[1] / 'msg_defs' / 'msg'
+    yield Path(__file__).resolve().parents[2] / 'msg_defs' / 'msg'
 
 
 def find_msg_dir() -> Path:
@@ -68,8 +71,6 @@ def typestore() -> Typestore:
     return store
 
 
-
-
 def time_msg(stamp_s: float) -> Any:
     """A rosbags builtin_interfaces/msg/Time for ``stamp_s`` seconds."""
     sec, nanosec = ros_time(stamp_s)
@@ -84,11 +85,12 @@ def header_msg(stamp_s: float, frame_id: str = '') -> Any:
 class BagWriter:
     """Write a rosbag2 bag. Use as a context manager; topics are added on first write.
 
-    ``storage`` is ``'mcap'`` (default) or ``'sqlite3'``. The path must not exist yet
-    (rosbag2's rule: a bag is never overwritten).
+    ``storage`` is ``'mcap'`` (default) or ``'sqlite3'``. ``compress`` zstd-compresses MCAP chunks (MCAP's
+    own chunk compression, rosbags' ``CompressionMode.STORAGE``: read transparently by rosbags and ``ros2 bag``).
+    The path must not exist yet (rosbag2's rule: a bag is never overwritten).
     """
 
-    def __init__(self, path: str | os.PathLike, storage: str = 'mcap') -> None:
+    def __init__(self, path: str | os.PathLike, storage: str = 'mcap', compress: bool = False) -> None:
         if storage not in _STORAGES:
             raise ValueError(f'storage must be one of {sorted(_STORAGES)}, got {storage!r}')
         self.path = Path(path)
@@ -96,6 +98,8 @@ class BagWriter:
             raise BagError(f'{self.path}: already exists; a bag is never overwritten')
         self._store = typestore()
         self._writer = Writer(self.path, version=9, storage_plugin=_STORAGES[storage])
+        if compress and storage == 'mcap':
+            self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         self._connections: dict[str, Connection] = {}
         self._open = False
 
@@ -135,6 +139,14 @@ class BagWriter:
         self.add_topic(topic, msgtype)
         data = msg if isinstance(msg, (bytes, bytearray, memoryview)) else self._store.serialize_cdr(msg, msgtype)
         self._writer.write(self._connections[topic], int(stamp_ns_), data)
+
+    def write_many(self, topics: Sequence[str], which: Sequence[int], stamps_ns: Sequence[int],
+                   data: Sequence[bytes]) -> None:
+        """Write CDR messages in this order: message i on ``topics[which[i]]`` (declared) at ``stamps_ns[i]``."""
+        conns = [self._connections[t] for t in topics]
+        write = self._writer.write
+        for w, t_ns, raw in zip(which, stamps_ns, data):
+            write(conns[w], t_ns, raw)
 
 
 @dataclasses.dataclass
@@ -353,7 +365,7 @@ def _entries(conns) -> dict[str, dict[str, Any]]:
 
 
 def _read_mcap_fast(info: _McapInfo, raw: dict[str, dict[str, Any]]) -> bool:
-    """Fill ``raw`` from the MCAP bag ``info`` describes with :mod:`hdi_detector.mcap_fast`; False to use
+    """Fill ``raw`` from the MCAP bag ``info`` describes with :mod:`hdi_detector.rosio.mcap`; False to use
     rosbags instead (a file it cannot read, or counts that disagree with the metadata)."""
     files = info.files
     per_file: dict[str, list[TopicMessages]] = {topic: [] for topic in raw}
@@ -396,6 +408,34 @@ def _topic_arrays(topic: str, entry: dict[str, Any], fields: dict[str, np.ndarra
         stamp_s = fields['clock']
     return TopicArrays(topic=topic, msgtype=entry['msgtype'], stamp_s=np.asarray(stamp_s, dtype=np.float64),
                        recv_s=recv_s, fields=fields, raw=entry['raw'])
+
+
+@dataclasses.dataclass(frozen=True)
+class RecordedMessage:
+    """One message as recorded: topic, ROS type, bag receive time [ns] and raw CDR bytes."""
+
+    topic: str
+    msgtype: str
+    stamp_ns: int
+    data: bytes
+
+
+def iter_messages(path: str | os.PathLike, topics: Iterable[str] = ()) -> Iterator[RecordedMessage]:
+    """Yield the bag's messages in recorded (receive-time) order; ``topics`` empty means all."""
+    path = Path(path)
+    wanted = {t.lstrip('/') for t in topics}
+    try:
+        with Reader(path) as reader:
+            conns = [c for c in reader.connections if not wanted or c.topic.lstrip('/') in wanted]
+            missing = wanted - {c.topic.lstrip('/') for c in conns}
+            if missing:
+                raise BagError(f'{path}: topics not in bag: {sorted(missing)}')
+            for conn, t_ns, data in reader.messages(connections=conns):
+                yield RecordedMessage(conn.topic, conn.msgtype, t_ns, bytes(data))
+    except BagError:
+        raise
+    except Exception as err:
+        raise BagError(f'{path}: cannot read bag ({type(err).__name__}: {err})') from err
 
 
 def bag_topics(path: str | os.PathLike) -> dict[str, str]:

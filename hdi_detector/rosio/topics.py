@@ -1,5 +1,5 @@
-"""The live graph's topics and their types (README.md, "Topics"), shared by the recorder,
-the bag player, the offline evaluation and the tests."""
+"""The live graph's topics and their types (README.md, "Topics"), shared by the simulator and its bag
+writer, the recorder, the bag player, the offline evaluation and the tests: the one topic table."""
 from __future__ import annotations
 
 # topic (relative name) -> ROS message type
@@ -25,6 +25,8 @@ PIPELINE_TOPICS: dict[str, str] = {
     'control/override_applied': 'hdi_detector_msgs/msg/ControllerOverride',
     'sysid/result': 'hdi_detector_msgs/msg/SystemIdentification',
 }
+# What the simulator publishes (sim_node) and writes into a flight's bag (sim.bag), in this order.
+SIMULATOR_TOPICS: dict[str, str] = {**SENSOR_TOPICS, **GROUND_TRUTH_TOPICS}
 ALL_TOPICS: dict[str, str] = {**SENSOR_TOPICS, **GROUND_TRUTH_TOPICS, **PIPELINE_TOPICS}
 # Published with qos_profile_sensor_data (best effort): subscribe best effort to these (hdi_detector.nodes.qos).
 BEST_EFFORT_TOPICS = frozenset({'imu/data_raw', 'motor_commands', 'mocap/pose', 'ground_truth/odom'})

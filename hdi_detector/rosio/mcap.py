@@ -2,29 +2,31 @@
 
 rosbags' MCAP reader parses every record in Python objects and merges the channels by time; for a
 minute of a 1 kHz flight that was most of the offline evaluation's time. This reader decompresses
-chunks (zstd, lz4 or none) in C and locates a chunk's messages from the Message Index records that
+chunks (zstd, lz4 or none) in C, checks each chunk's CRC-32 of its uncompressed records where the
+writer stored one (as rosbags does: 0 means none, which is what rosbags writes; ``ros2 bag record``
+writes them), and locates a chunk's messages from the Message Index records that
 follow it (offsets per channel) with numpy, so no Python code runs per message. The index is checked
 against the chunk (every indexed offset holds a message record of that channel and log time, and the
 indexed records plus the non-message records between them tile the chunk exactly); a chunk without a
 usable index is walked record by record with ``struct.unpack_from``. It reads only what bag replay
 needs (topic, log time, raw CDR, the channel's schema) and raises :class:`McapFormatError` on anything it does not
-understand, so the caller can fall back to rosbags (which also checks CRCs and the summary).
+understand or that fails its checks, so the caller can fall back to rosbags (which checks the summary too,
+and names what is wrong).
+
+The decompressors are imported when a chunk needs one: ``zstd`` (``compression.zstd`` on Python 3.14,
+the ``backports.zstd`` package before) and ``lz4`` (the ``lz4`` package) are rosbags' own requirements;
+a missing one is a :class:`McapFormatError` naming the package to install.
 """
 from __future__ import annotations
 
 import struct
+import zlib
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
-from lz4.frame import decompress as lz4_decompress
-
-try:  # Python 3.14
-    from compression import zstd
-except ImportError:  # pragma: no cover - the venv's Python 3.12 path
-    from backports import zstd
 
 MAGIC = b'\x89MCAP0\r\n'
 OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_MESSAGE_INDEX, OP_DATA_END = 0x03, 0x04, 0x05, 0x06, 0x07, 0x0F
@@ -165,22 +167,45 @@ def _walk(buf, start: int, end: int, out: _Collector, msgs: list | None) -> None
             out.note(op, buf, body)
 
 
+def _zstd_decompress(raw) -> bytes:
+    try:  # Python 3.14
+        from compression import zstd
+    except ImportError:  # the venv's Python 3.12: the backport rosbags requires too
+        try:
+            from backports import zstd
+        except ImportError as exc:
+            raise McapFormatError('zstd-compressed chunk: install backports.zstd (a rosbags requirement)') from exc
+    try:
+        return zstd.decompress(raw)
+    except zstd.ZstdError as exc:
+        raise McapFormatError(f'zstd: {exc}') from exc
+
+
+def _lz4_decompress(raw) -> bytes:
+    try:
+        from lz4.frame import decompress
+    except ImportError as exc:
+        raise McapFormatError('lz4-compressed chunk: install lz4 (a rosbags requirement)') from exc
+    return decompress(raw)
+
+
+_DECOMPRESSORS = {'': bytes, 'zstd': _zstd_decompress, 'lz4': _lz4_decompress}
+
+
 def _decompress(buf, body: int) -> bytes:
     (size,) = _U64.unpack_from(buf, body + 16)  # after message start/end time: uncompressed size
-    compression, p = _string(buf, body + 28)  # after the uncompressed CRC
+    (crc,) = _U32.unpack_from(buf, body + 24)
+    compression, p = _string(buf, body + 28)
     (nbytes,) = _U64.unpack_from(buf, p)
     p += 8
-    raw = buf[p:p + nbytes]
-    if compression == '':
-        data = bytes(raw)
-    elif compression == 'zstd':
-        data = zstd.decompress(raw)
-    elif compression == 'lz4':
-        data = lz4_decompress(raw)
-    else:
+    decompress = _DECOMPRESSORS.get(compression)
+    if decompress is None:
         raise McapFormatError(f'unknown chunk compression {compression!r}')
+    data = decompress(buf[p:p + nbytes])
     if len(data) != size:
         raise McapFormatError('chunk decompressed to the wrong size')
+    if crc and zlib.crc32(data) != crc:  # 0: the writer stored no CRC (rosbags never does)
+        raise McapFormatError('chunk CRC mismatch')
     return data
 
 
@@ -234,8 +259,7 @@ def read_mcap(path: str | Path) -> dict[str, TopicMessages]:
         raise McapFormatError(f'{path}: not a complete MCAP file (magic missing)')
     try:
         return _read(memoryview(data), len(MAGIC), len(data) - len(MAGIC))
-    except (struct.error, UnicodeDecodeError, zstd.ZstdError if hasattr(zstd, 'ZstdError') else ValueError,
-            RuntimeError) as exc:
+    except (struct.error, UnicodeDecodeError, RuntimeError) as exc:  # lz4 raises RuntimeError on bad frames
         raise McapFormatError(f'{path}: {type(exc).__name__}: {exc}') from exc
     except McapFormatError as exc:
         raise McapFormatError(f'{path}: {exc}') from exc
