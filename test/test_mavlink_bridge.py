@@ -14,8 +14,9 @@ import pytest
 from pymavlink.dialects.v20 import all as mavlink2
 
 from hdi_detector.mavlink import frames
-from hdi_detector.mavlink.bridge import (BridgeConfig, ImuSample, LinkEvent, LinkState, MavlinkBridge, MotorSample,
-                                         PoseSample, SetpointSample)
+from hdi_detector.mavlink.bridge import MavlinkBridge
+from hdi_detector.mavlink.samples import (BridgeConfig, ImuSample, LinkEvent, LinkState, MotorSample, PoseSample,
+                                          SetpointSample)
 from hdi_detector.mavlink.connection import parse_connection
 from hdi_detector.mavlink.motors import POSITION_PRESERVING_MAP, MotorMapping
 from hdi_detector.mavlink.peer import AutopilotPeer

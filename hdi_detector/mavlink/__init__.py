@@ -2,10 +2,11 @@
 
 Modules: ``frames`` (MAVROS ftf conversions), ``time_sync`` (autopilot time -> ROS time),
 ``motors`` (actuator outputs -> MotorCommands numbering), ``connection`` (connection strings),
-``bridge`` (MavlinkBridge), ``peer`` (a pymavlink autopilot stand-in for tests, benchmarks and demos).
+``samples`` (its configuration, outputs and link states), ``bridge`` (MavlinkBridge), ``peer`` (a pymavlink autopilot stand-in for tests, benchmarks and demos).
 """
-from hdi_detector.mavlink.bridge import (AttitudeSample, BridgeConfig, BridgeStatus, ImuSample, LinkEvent, LinkState,
-                                         MavlinkBridge, MotorSample, PoseSample, SetpointSample)
+from hdi_detector.mavlink.bridge import MavlinkBridge
+from hdi_detector.mavlink.samples import (AttitudeSample, BridgeConfig, BridgeStatus, ImuSample, LinkEvent, LinkState,
+                                          MotorSample, PoseSample, SetpointSample)
 from hdi_detector.mavlink.motors import POSITION_PRESERVING_MAP, PX4_QUAD_X_SPIN_MAP, MotorMapping
 
 __all__ = ['AttitudeSample', 'BridgeConfig', 'BridgeStatus', 'ImuSample', 'LinkEvent', 'LinkState', 'MavlinkBridge',

@@ -34,8 +34,9 @@ from sensor_msgs.msg import Imu
 from hdi_detector.health import ERROR, OK, WARN, Status
 from hdi_detector.nodes.diagnostics import Diagnostics
 from hdi_detector.nodes.node_main import run_node
-from hdi_detector.mavlink.bridge import (AttitudeSample, BridgeConfig, ImuSample, LinkEvent, LinkState, MavlinkBridge,
-                                         MotorSample, PoseSample, SetpointSample)
+from hdi_detector.mavlink.bridge import MavlinkBridge
+from hdi_detector.mavlink.samples import (AttitudeSample, BridgeConfig, ImuSample, LinkEvent, LinkState, MotorSample,
+                                          PoseSample, SetpointSample)
 from hdi_detector.rosio.cdr import CdrTemplate, fielddefs_from_rclpy, rclpy_msgtype
 from hdi_detector.mavlink.motors import PX4_QUAD_X_SPIN_MAP
 from hdi_detector_msgs.msg import MotorCommands

@@ -46,13 +46,11 @@ there: stops a node, restarts one). A batch not consumed within
 """
 from __future__ import annotations
 
-import math
 import sys
 import time
 from typing import Any
 
 import numpy as np
-from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
@@ -63,10 +61,11 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Bool
 
-from hdi_detector.frames import MAP_FRAME as WORLD_FRAME
 from hdi_detector.interactions import Interaction
 from hdi_detector.nodes.node_main import run_node
 from hdi_detector.nodes.sim_lockstep import LockstepStepping
+from hdi_detector.rosio.stamps import set_stamp, stamp_ns
+from hdi_detector.sim import messages as sm
 from hdi_detector.sim.config import ConfigError
 from hdi_detector.sim.scenario import load_scenario
 from hdi_detector.sim.simulator import Simulator
@@ -83,11 +82,6 @@ CLOCK_EVERY_STEPS = 10  # /clock at least every 10 physics steps (10 ms of sim t
 
 def _descriptor(description: str, kind: int, read_only: bool = True, **ranges: Any) -> ParameterDescriptor:
     return ParameterDescriptor(description=description, type=kind, read_only=read_only, **ranges)
-
-
-def _stamp(msg_stamp: Time, t_s: float) -> None:
-    ns = int(round(t_s * 1e9))
-    msg_stamp.sec, msg_stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
 
 
 class SimNode(LockstepStepping, Node):
@@ -194,17 +188,14 @@ class SimNode(LockstepStepping, Node):
 
         self._bag = self._open_bag(self._bag_path) if self._bag_path else None
 
-        # Messages reused every step: constant fields set once.
-        p = self.sim.platform.imu
-        gyro_var, accel_var = p.variances()   # per axis: noise + vibration (the profile's error model)
-        self._imu = Imu()
-        self._imu.header.frame_id = 'base_link'
-        self._imu.orientation_covariance[0] = -1.0
-        for axis, i in enumerate((0, 4, 8)):
-            self._imu.angular_velocity_covariance[i] = gyro_var[axis]
-            self._imu.linear_acceleration_covariance[i] = accel_var[axis]
-        self._motors = MotorCommands()
-        self._motors.header.frame_id = 'base_link'
+        # Messages reused every step: constant fields set once (sim.messages: the mapping sim.bag writes too).
+        gyro_var, accel_var = self.sim.platform.imu.variances()   # per axis: noise + vibration (the profile's)
+        self._imu = sm.set_constants(Imu(), sm.imu_constants(gyro_var, accel_var))
+        self._motors = sm.set_constants(MotorCommands(), sm.motors_constants())
+        self._fill = {m.topic: sm.MessageFiller(m.fields) for m in sm.MAPS}
+        self._pose_constants = sm.ConstantFields(sm.pose_constants())
+        self._odom_constants = sm.ConstantFields(sm.odom_constants())
+        self._label_constants = {int(c): sm.ConstantFields(sm.label_constants(c)) for c in Interaction}
         self._clock_msg = ClockMsg()   # not self._clock: rclpy.Node keeps its clock there (parameter events)
         self.rejected: dict[str, int] = {}
         self.steps_dropped = 0
@@ -281,7 +272,7 @@ class SimNode(LockstepStepping, Node):
 
     def _publish_applied(self, channel: int, active: bool, command: float, mode: int) -> None:
         m = ControllerOverride()
-        _stamp(m.header.stamp, self.sim.t_s)   # in force from the next physics step, which starts at t_s
+        set_stamp(m.header.stamp, self.sim.t_s)   # in force from the next physics step, which starts at t_s
         m.channel, m.active, m.command, m.mode = channel, active, command, mode
         cfg = self._vrelay.config
         if mode == ControllerOverride.MODE_MRFT and cfg is not None:   # which relay produced it (a run may change beta)
@@ -455,7 +446,7 @@ class SimNode(LockstepStepping, Node):
 
             def recorded(msg, publish=publish, write=write, topic=topic, msgtype=msgtype, sim=sim) -> None:
                 publish(msg)
-                write(topic, msgtype, serialize_message(msg), int(round(sim.t_s * 1e9)))
+                write(topic, msgtype, serialize_message(msg), stamp_ns(sim.t_s))
             pub.publish = recorded
         return writer
 
@@ -467,7 +458,7 @@ class SimNode(LockstepStepping, Node):
         super().destroy_node()
 
     def _publish_clock(self) -> None:
-        self._clock_msg.clock.sec, self._clock_msg.clock.nanosec = divmod(int(round(self.sim.t_s * 1e9)), 1_000_000_000)
+        set_stamp(self._clock_msg.clock, self.sim.t_s)
         self._pub_clock.publish(self._clock_msg)
 
     def _outage(self, name: str, description: str) -> tuple[float, float] | None:
@@ -486,76 +477,33 @@ class SimNode(LockstepStepping, Node):
         # Order within a tick: motor commands, setpoint and mocap before the IMU sample of the same stamp, so
         # the feature node has every input stamped <= b when the IMU sample at b (via the estimator) closes
         # feature step b (the order the offline path merges equal stamps in).
-        sim = self.sim
-        t, u1, u2, u3, u4 = sim.motor_out
-        k = int(round(t * 1e9)) // self._motor_period_ns
+        sim, fill = self.sim, self._fill
+        mo = sim.motor_out
+        k = stamp_ns(mo[0]) // self._motor_period_ns
         if k != self._motor_k:  # the first physics step of each motor publishing period
             self._motor_k = k
-            mot = self._motors
-            _stamp(mot.header.stamp, t)
-            mot.commands[0], mot.commands[1], mot.commands[2], mot.commands[3] = u1, u2, u3, u4
-            self._pub_motors.publish(mot)
+            self._pub_motors.publish(fill[sm.MOTORS.topic](self._motors, mo))
         if sim.truth_out is not None:
-            self._publish_setpoint(sim.setpoint_out)
+            spm = self._pose_constants(PoseStamped())
+            self._pub_setpoint.publish(fill[sm.SETPOINT.topic](spm, sm.setpoint_values(*sim.setpoint_out)))
         for sample in sim.mocap_out:
             if self._in(self.mocap_outage_s, sample[0]):
                 continue
-            msg = PoseStamped()
-            msg.header.frame_id = WORLD_FRAME
-            _stamp(msg.header.stamp, sample[0])
-            pos, q = msg.pose.position, msg.pose.orientation
-            pos.x, pos.y, pos.z = sample[1], sample[2], sample[3]
-            q.w, q.x, q.y, q.z = sample[4], sample[5], sample[6], sample[7]   # numpy order w,x,y,z -> ROS fields
-            self._pub_mocap.publish(msg)
-        t, gx, gy, gz, ax, ay, az = sim.imu_out
-        if sim.imu_out[0] == sim.motor_out[0] and not self._in(self.imu_outage_s, t):
-            imu = self._imu
-            _stamp(imu.header.stamp, t)
-            av, la = imu.angular_velocity, imu.linear_acceleration
-            av.x, av.y, av.z = gx, gy, gz
-            la.x, la.y, la.z = ax, ay, az
-            self._pub_imu.publish(imu)
+            msg = self._pose_constants(PoseStamped())
+            self._pub_mocap.publish(fill[sm.MOCAP.topic](msg, sample[:8]))
+        imu = sim.imu_out
+        if imu[0] == mo[0] and not self._in(self.imu_outage_s, imu[0]):
+            self._pub_imu.publish(fill[sm.IMU.topic](self._imu, imu))
         if sim.truth_out is not None:
             self._publish_truth(sim.truth_out, sim.label_out)
 
-    def _publish_setpoint(self, sp: tuple) -> None:
-        spm = PoseStamped()
-        spm.header.frame_id = WORLD_FRAME
-        _stamp(spm.header.stamp, sp[0])
-        spm.pose.position.x, spm.pose.position.y, spm.pose.position.z = sp[1], sp[2], sp[3]
-        spm.pose.orientation.w, spm.pose.orientation.z = math.cos(sp[4] / 2.0), math.sin(sp[4] / 2.0)
-        self._pub_setpoint.publish(spm)
-
     def _publish_truth(self, tr: tuple, lb: tuple) -> None:
-        t, px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = tr
-        odom = Odometry()
-        odom.header.frame_id = WORLD_FRAME
-        odom.child_frame_id = 'base_link'
-        _stamp(odom.header.stamp, t)
-        pose = odom.pose.pose
-        pose.position.x, pose.position.y, pose.position.z = px, py, pz
-        pose.orientation.w, pose.orientation.x, pose.orientation.y, pose.orientation.z = qw, qx, qy, qz
-        # Odometry's twist is in the child frame (base_link): rotate the world velocity by R^T.
-        r00, r01, r02 = 1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qw * qz), 2 * (qx * qz + qw * qy)
-        r10, r11, r12 = 2 * (qx * qy + qw * qz), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qw * qx)
-        r20, r21, r22 = 2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx), 1 - 2 * (qx * qx + qy * qy)
-        lin, ang = odom.twist.twist.linear, odom.twist.twist.angular
-        lin.x = r00 * vx + r10 * vy + r20 * vz
-        lin.y = r01 * vx + r11 * vy + r21 * vz
-        lin.z = r02 * vx + r12 * vy + r22 * vz
-        ang.x, ang.y, ang.z = wx, wy, wz
-        self._pub_odom.publish(odom)
-        lab = InteractionLabel()
-        lab.header.frame_id = WORLD_FRAME
-        _stamp(lab.header.stamp, t)
-        lab.interaction = int(lb[1])
-        lab.interaction_name = Interaction(int(lb[1])).label
-        lab.force_n.x, lab.force_n.y, lab.force_n.z = lb[2], lb[3], lb[4]
-        lab.torque_nm.x, lab.torque_nm.y, lab.torque_nm.z = lb[5], lb[6], lb[7]
-        lab.wind_mps.x, lab.wind_mps.y, lab.wind_mps.z = lb[8], lb[9], lb[10]
-        lab.payload_attached = bool(lb[11])
-        self._pub_label.publish(lab)
-
+        fill = self._fill
+        odom = self._odom_constants(Odometry())
+        self._pub_odom.publish(fill[sm.ODOM.topic](odom, sm.odom_values(*tr)))
+        lab = self._label_constants[int(lb[1])](InteractionLabel())
+        # rclpy's typed fields: the class as int, the payload state as bool
+        self._pub_label.publish(fill[sm.LABEL.topic](lab, (lb[0], int(lb[1]), *lb[2:11], bool(lb[11]))))
 
 def main(args: list[str] | None = None) -> int:
     """Run the node; exit status 1 on a bad scenario or platform, 3 when a lock-step batch is not consumed."""

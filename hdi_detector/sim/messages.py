@@ -136,9 +136,19 @@ class MessageFiller:
         return msg
 
 
+class ConstantFields:
+    """Writes a ``*_constants`` dict into rclpy messages (arrays as lists of floats), compiled once."""
+
+    def __init__(self, constants: dict[str, Any]) -> None:
+        self._fill = MessageFiller(list(constants))
+        self._values = [[float(v) for v in value] if isinstance(value, (list, np.ndarray)) else value
+                        for value in constants.values()]
+
+    def __call__(self, msg: Any) -> Any:
+        """``msg`` with the constant fields written; returns ``msg``."""
+        return self._fill(msg, self._values)
+
+
 def set_constants(msg: Any, constants: dict[str, Any]) -> Any:
-    """Write a ``*_constants`` dict into an rclpy message (arrays as lists of floats); returns ``msg``."""
-    for name, value in constants.items():
-        value = [float(v) for v in value] if isinstance(value, (list, np.ndarray)) else value
-        _setter(name)(msg, value)
-    return msg
+    """Write a ``*_constants`` dict into an rclpy message once (see :class:`ConstantFields`); returns ``msg``."""
+    return ConstantFields(constants)(msg)
