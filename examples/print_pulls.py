@@ -14,6 +14,7 @@ import rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
+from hdi_detector.rosio.stamps import header_s
 from hdi_detector_msgs.msg import Detection
 
 
@@ -30,7 +31,7 @@ class PullPrinter(Node):
     def _on_detection(self, msg: Detection) -> None:
         pull = msg.confirmed and msg.interaction == Detection.PULL
         if pull and not self._in_pull:
-            t_s = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            t_s = header_s(msg.header)
             p = dict(zip(msg.class_names, msg.probabilities))
             self.get_logger().info(
                 f'confirmed pull at {t_s:.3f} s (p_pull {p.get("pull", float("nan")):.2f}, '

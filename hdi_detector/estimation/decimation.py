@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import math
 
+from hdi_detector.rosio.stamps import stamp_ns
+
 
 class StateDecimator:
     """Chooses which estimator states to publish and the mean acceleration each one carries."""
@@ -36,7 +38,7 @@ class StateDecimator:
         ax, ay, az = (float(v) for v in accel_world_mps2)
         if self.period_ns == 0:
             return ax, ay, az
-        ns = int(round(stamp_s * 1e9))
+        ns = stamp_ns(stamp_s)
         if self._next_ns is not None and ns < self._next_ns - self.period_ns:
             self.reset()  # time went back (a restarted simulator, a looped bag)
         self._sum[0] += ax

@@ -31,6 +31,7 @@ from hdi_detector.features.compute import step_feature_values
 from hdi_detector.features.definitions import (ALL_FEATURES, DERIVED_FEATURES, MOTOR_CCW, MOTOR_CCW_REL, MOTOR_CW,
                                                MOTOR_CW_REL, PULL_ACCEL, YAW_ERROR, Z_ERROR, feature_names)
 from hdi_detector.features.trim import DerivedFeatures, TrimParams
+from hdi_detector.rosio.stamps import stamp_ns
 
 DEFAULT_RATE_HZ = 100.0
 """Default feature rate. The force signatures last 0.3 to 1.6 s and the vehicle's closed loop responds
@@ -134,7 +135,7 @@ class FeatureExtractor:
         if not math.isfinite(stamp_s + px + py + pz + yaw_rad):
             self.rejections['non_finite_setpoint'] += 1
             return False
-        ns = _ns(stamp_s)
+        ns = stamp_ns(stamp_s)
         if self._setpoints and ns < self._setpoints[-1][0]:
             self.rejections['out_of_order_setpoint'] += 1
             return False
@@ -147,7 +148,7 @@ class FeatureExtractor:
         if not math.isfinite(stamp_s + u[0] + u[1] + u[2] + u[3]):
             self.rejections['non_finite_motors'] += 1
             return False
-        ns = _ns(stamp_s)
+        ns = stamp_ns(stamp_s)
         if self._motors and ns < self._motors[-1][0]:
             self.rejections['out_of_order_motors'] += 1
             return False
@@ -172,7 +173,7 @@ class FeatureExtractor:
                 or q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3] < 1e-12:
             self.rejections['non_finite_state'] += 1
             return []
-        ns = _ns(stamp_s)
+        ns = stamp_ns(stamp_s)
         if self._state is not None and ns <= self._state[0]:
             self.rejections['out_of_order_state'] += 1
             return []
@@ -262,10 +263,6 @@ def _floats(v, n: int) -> tuple[float, ...]:
     if len(v) != n:
         raise ValueError(f'expected {n} values, got {len(v)}')
     return tuple(map(float, v))
-
-
-def _ns(stamp_s: float) -> int:
-    return int(round(stamp_s * 1e9))
 
 
 def _ceil_to(ns: int, period_ns: int) -> int:

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hdi_detector.rosio.stamps import stamp_ns
+
 
 @dataclass(frozen=True)
 class PairedState:
@@ -42,7 +44,7 @@ class StatePairer:
         return self._add(stamp_s, 'accel', np.asarray(accel_world_mps2, float))
 
     def _add(self, stamp_s: float, kind: str, value) -> list[PairedState]:
-        key = int(round(stamp_s * 1e9))
+        key = stamp_ns(stamp_s)
         if key <= self._released_ns:
             self.dropped += 1  # its turn has passed (its partner was given up on)
             return []

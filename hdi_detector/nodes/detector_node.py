@@ -48,6 +48,7 @@ from hdi_detector.nodes.node_main import run_node  # noqa: E402
 from hdi_detector.nodes.qos import DETECTION_QOS  # noqa: E402
 from hdi_detector.input_checks import BACKWARDS, CheckedInput  # noqa: E402
 from hdi_detector.nodes.node_guard import NodeClock, declare_parameter_lock, declare_stamp_guard  # noqa: E402
+from hdi_detector.rosio.stamps import header_s  # noqa: E402
 from hdi_detector_msgs.msg import Detection, Features  # noqa: E402
 
 NODE_NAME = 'detector_node'
@@ -193,7 +194,7 @@ class DetectorNode(Node):
                     'Run the feature node with the feature set the model was trained on, or load the model '
                     'trained for this feature set (parameter model_path).')
             self._stream_checked = True
-        stamp_s = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        stamp_s = header_s(msg.header)
         result = self.detector.step(stamp_s, msg.names, msg.values) if self._stamp_ok(stamp_s) else None
         if result is None:
             self.get_logger().warning(

@@ -50,15 +50,11 @@ from hdi_detector.estimation.mounting import ImuMounting
 from hdi_detector.input_checks import CheckedInput, Limits, check_vector
 from hdi_detector.nodes.node_guard import NodeClock, declare_parameter_lock, declare_stamp_guard
 from hdi_detector.nodes.sensor_loop import declare_io_loop, spin_node, take
+from hdi_detector.rosio.stamps import msg_stamp_ns, time_s
 
 
 SENSOR_QUEUE_DEPTH = 200
 DRAIN_LIMIT = 200
-
-
-def _stamp_ns(msg) -> int:
-    stamp = msg.header.stamp
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
 def _is_int(f: dataclasses.Field) -> bool:
@@ -215,7 +211,7 @@ class EstimatorNode(Node):
                 self._process_mocap(fix)
                 fix = None
                 continue
-            if fix is not None and _stamp_ns(fix) <= _stamp_ns(sample):
+            if fix is not None and msg_stamp_ns(fix) <= msg_stamp_ns(sample):
                 self._process_mocap(fix)
                 fix = None
             self._process_imu(sample)
@@ -225,7 +221,7 @@ class EstimatorNode(Node):
     def _process_imu(self, msg: Imu) -> None:
         self.imu_samples_in += 1
         stamp = msg.header.stamp
-        stamp_s = stamp.sec + stamp.nanosec * 1e-9
+        stamp_s = time_s(stamp)
         if not self._node_clock.accept(self._imu_check, stamp_s):
             self._warn_input(self._imu_check)
             return
@@ -303,7 +299,7 @@ class EstimatorNode(Node):
     def _process_mocap(self, msg: PoseStamped) -> None:
         self.mocap_fixes_in += 1
         stamp = msg.header.stamp
-        stamp_s = stamp.sec + stamp.nanosec * 1e-9
+        stamp_s = time_s(stamp)
         p, q = msg.pose.position, msg.pose.orientation
         if not self._node_clock.accept(self._mocap_check, stamp_s):
             self._warn_input(self._mocap_check)

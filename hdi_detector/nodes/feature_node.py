@@ -55,6 +55,7 @@ from hdi_detector.features.state_pairing import StatePairer
 from hdi_detector.input_checks import CheckedInput, Limits, check_motors, check_quaternion, check_vector
 from hdi_detector.nodes.node_guard import NodeClock, declare_parameter_lock, declare_stamp_guard
 from hdi_detector.nodes.sensor_loop import declare_io_loop, drain, spin_node
+from hdi_detector.rosio.stamps import header_s, set_stamp
 from hdi_detector_msgs.msg import Features, MotorCommands
 
 INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200, reliability=ReliabilityPolicy.BEST_EFFORT,
@@ -66,10 +67,6 @@ DRAIN_LIMIT = 200
 def _double(description: str, lo: float, hi: float) -> ParameterDescriptor:
     return ParameterDescriptor(type=ParameterType.PARAMETER_DOUBLE, description=description,
                                floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi)])
-
-
-def _stamp_s(header) -> float:
-    return header.stamp.sec + header.stamp.nanosec * 1e-9
 
 
 def _yaw_from_ros_q(q) -> float:
@@ -191,7 +188,7 @@ class FeatureNode(Node):
     def _on_odom(self, msg: Odometry) -> None:
         self.received['odom'] += 1
         p, q = msg.pose.pose.position, msg.pose.pose.orientation
-        stamp_s = _stamp_s(msg.header)
+        stamp_s = header_s(msg.header)
         position, q_wxyz = (p.x, p.y, p.z), (q.w, q.x, q.y, q.z)  # ROS x, y, z, w -> [w, x, y, z]
         if self._accept('odom', stamp_s, check_vector(position, self._limits.position_abs_m)
                         or check_quaternion(q_wxyz, self._limits)):
@@ -200,14 +197,14 @@ class FeatureNode(Node):
     def _on_accel(self, msg: Vector3Stamped) -> None:
         self.received['accel'] += 1
         v = msg.vector
-        stamp_s = _stamp_s(msg.header)
+        stamp_s = header_s(msg.header)
         if self._accept('accel', stamp_s, check_vector((v.x, v.y, v.z), self._limits.accel_abs_mps2)):
             self._state(self._pairer.add_accel(stamp_s, (v.x, v.y, v.z)))
 
     def _on_setpoint(self, msg: PoseStamped) -> None:
         self.received['setpoint'] += 1
         p, q = msg.pose.position, msg.pose.orientation
-        stamp_s = _stamp_s(msg.header)
+        stamp_s = header_s(msg.header)
         if not self._accept('setpoint', stamp_s, check_vector((p.x, p.y, p.z), self._limits.position_abs_m)
                             or check_vector((q.x, q.y, q.z, q.w), 2.0)):
             return
@@ -216,7 +213,7 @@ class FeatureNode(Node):
 
     def _on_motors(self, msg: MotorCommands) -> None:
         self.received['motors'] += 1
-        stamp_s = _stamp_s(msg.header)
+        stamp_s = header_s(msg.header)
         commands = list(msg.commands)
         if not self._accept('motors', stamp_s, check_motors(commands, self._limits, count=4)):
             return
@@ -249,7 +246,7 @@ class FeatureNode(Node):
 
     def _publish(self, step: FeatureStep) -> None:
         m = self._msg
-        m.header.stamp.sec, m.header.stamp.nanosec = divmod(int(round(step.stamp_s * 1e9)), 10**9)
+        set_stamp(m.header.stamp, step.stamp_s)
         m.values = step.values.tolist()
         m.normalisation_g = self._extractor.normalisation_g
         self._pub.publish(m)

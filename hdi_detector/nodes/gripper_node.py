@@ -49,6 +49,7 @@ from hdi_detector.nodes.node_guard import declare_parameter_lock
 from hdi_detector.gripper.backend import GripperBackend, GripperStatus, NullGripper
 from hdi_detector.gripper.handover import Actions, DetectionInput, HandoverParams, HandoverState, HandoverStateMachine
 from hdi_detector.gripper.servo_worker import ServoWorker
+from hdi_detector.rosio.stamps import time_s
 from hdi_detector_msgs.msg import ControllerOverride, Detection, GripperState
 
 _LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -291,7 +292,7 @@ class GripperNode(Node):
     def _on_detection(self, msg: Detection) -> None:
         mono = time.monotonic()  # the latency clock starts when the detection is received
         stamp = msg.header.stamp
-        det = DetectionInput(stamp_s=stamp.sec + stamp.nanosec * 1e-9, interaction=int(msg.interaction),
+        det = DetectionInput(stamp_s=time_s(stamp), interaction=int(msg.interaction),
                              confirmed=bool(msg.confirmed), consecutive_steps=int(msg.consecutive_steps),
                              confirmation_steps=int(msg.confirmation_steps), model_id=str(msg.model_id))
         with self._lock:
@@ -315,7 +316,7 @@ class GripperNode(Node):
                 # Not believed while another node publishes on odom: no fresh odometry, so no release (no_odom).
                 self.untrusted_odom += 1
                 return
-            if not self._sm.on_odom(stamp.sec + stamp.nanosec * 1e-9, (v.x, v.y, v.z), self._now_s()):
+            if not self._sm.on_odom(time_s(stamp), (v.x, v.y, v.z), self._now_s()):
                 self.get_logger().warning(f'rejected odometry: {dict(self._sm.hover.rejections)} so far',
                                           throttle_duration_sec=2.0)
 

@@ -38,6 +38,8 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
+from hdi_detector.rosio.stamps import msg_stamp_ns
+
 ACK_TOPIC = '/lockstep/ack'
 RESUME_TOPIC = '/lockstep/resume'
 PAUSED_TOPIC = '/lockstep/paused'   # sim_node: the instant it holds at, once the step before it is consumed
@@ -189,14 +191,6 @@ class Barrier:
         return out
 
 
-def _stamp_ns(msg: Any) -> int | None:
-    header = getattr(msg, 'header', None)
-    if header is None:
-        return None
-    s = header.stamp
-    return s.sec * 1_000_000_000 + s.nanosec
-
-
 # Publications of this process per topic (one node per process), counted from before the node is built
 # (install_publication_counter, called by node_main), so a count equals the writer's DDS sequence number, which a
 # receiver sees in MessageInfo: sim_node knows it has everything a participant sent even if it joined late.
@@ -225,7 +219,7 @@ def install_publication_counter() -> None:
             return
         with _LOCK:
             _OUT_COUNT[topic] = _OUT_COUNT.get(topic, 0) + 1
-            stamp = _stamp_ns(msg)
+            stamp = msg_stamp_ns(msg)
             if stamp is not None and stamp > _OUT_STAMP_NS.get(topic, -1):
                 _OUT_STAMP_NS[topic] = stamp
             _STATE['version'] += 1
@@ -311,7 +305,7 @@ class Participant:
 
     def note_in(self, topic: str, msg: Any) -> None:
         """A message on ``topic`` is being handled."""
-        s = _stamp_ns(msg)
+        s = msg_stamp_ns(msg)
         with _LOCK:
             if s is not None and s > self.in_stamp_ns.get(topic, -1):
                 self.in_stamp_ns[topic] = s

@@ -38,6 +38,7 @@ from hdi_detector.mavlink.bridge import MavlinkBridge
 from hdi_detector.mavlink.samples import (AttitudeSample, BridgeConfig, ImuSample, LinkEvent, LinkState, MotorSample,
                                           PoseSample, SetpointSample)
 from hdi_detector.rosio.cdr import CdrTemplate, fielddefs_from_rclpy, rclpy_msgtype
+from hdi_detector.rosio.stamps import header_s, stamp_ns, time_ns
 from hdi_detector.mavlink.motors import PX4_QUAD_X_SPIN_MAP
 from hdi_detector_msgs.msg import MotorCommands
 
@@ -133,13 +134,13 @@ def config_from_parameters(p: dict[str, object]) -> BridgeConfig:
         message_rates_hz=_rates(p))
 
 
-def _stamp_ns(stamp_s: float) -> int:
+def _clamped_ns(stamp_s: float) -> int:
     # Clamped at 0: in sim time before the first /clock the mapped stamps sit at or just below zero.
-    return max(int(round(stamp_s * 1e9)), 0)
+    return max(stamp_ns(stamp_s), 0)
 
 
 def _stamp(stamp_s: float):
-    return Time(nanoseconds=_stamp_ns(stamp_s)).to_msg()
+    return Time(nanoseconds=_clamped_ns(stamp_s)).to_msg()
 
 
 _PROBE_NS = 1_234_567_890_123_456_789
@@ -148,7 +149,7 @@ _PROBES = {Imu: ((0.125, -0.25, 0.5), (1.5, -2.5, 9.75)), PoseStamped: ((1.0, -2
 
 
 def _probe_matches(msg, msg_type) -> bool:
-    stamp_ok = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec == _PROBE_NS
+    stamp_ok = time_ns(msg.header.stamp) == _PROBE_NS
     groups = _PROBES[msg_type]
     if msg_type is Imu:
         w, a = msg.angular_velocity, msg.linear_acceleration
@@ -261,7 +262,7 @@ class MavlinkBridgeNode(Node):
         if isinstance(out, ImuSample):
             w, a = out.angular_velocity_rps, out.linear_acceleration_mps2
             if self._fast_imu is not None:
-                self._pub_imu.publish(self._fast_imu.fill(_stamp_ns(out.stamp_s), w.tolist(), a.tolist()))
+                self._pub_imu.publish(self._fast_imu.fill(_clamped_ns(out.stamp_s), w.tolist(), a.tolist()))
             else:
                 m = self._imu
                 m.header.stamp = _stamp(out.stamp_s)
@@ -273,7 +274,7 @@ class MavlinkBridgeNode(Node):
             pos, q = out.position_m.tolist(), out.q_wxyz.tolist()
             xyzw = (q[1], q[2], q[3], q[0])  # numpy [w, x, y, z] -> ROS x, y, z, w fields
             if self._fast_pose is not None:
-                self._pub_pose.publish(self._fast_pose.fill(_stamp_ns(out.stamp_s), pos, xyzw))
+                self._pub_pose.publish(self._fast_pose.fill(_clamped_ns(out.stamp_s), pos, xyzw))
             else:
                 m = self._pose
                 m.header.stamp = _stamp(out.stamp_s)
@@ -285,7 +286,7 @@ class MavlinkBridgeNode(Node):
         elif isinstance(out, MotorSample):
             u = out.commands.tolist()
             if self._fast_motors is not None:
-                self._pub_motors.publish(self._fast_motors.fill(_stamp_ns(out.stamp_s), u))
+                self._pub_motors.publish(self._fast_motors.fill(_clamped_ns(out.stamp_s), u))
             else:
                 m = self._motors
                 m.header.stamp = _stamp(out.stamp_s)
@@ -317,7 +318,7 @@ class MavlinkBridgeNode(Node):
     # ------------------------------------------------------------------ executor callbacks
     def _on_mocap(self, msg: PoseStamped) -> None:
         p, o = msg.pose.position, msg.pose.orientation
-        stamp_s = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        stamp_s = header_s(msg.header)
         with self._lock:
             self.bridge.send_mocap(stamp_s, (p.x, p.y, p.z), (o.w, o.x, o.y, o.z))  # ROS x,y,z,w -> [w, x, y, z]
 

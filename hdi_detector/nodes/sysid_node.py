@@ -64,7 +64,7 @@ from std_srvs.srv import Trigger  # noqa: E402
 from hdi_detector.artifact.meta import ArtifactError, read_meta  # noqa: E402
 from hdi_detector.health import RateCheck  # noqa: E402
 from hdi_detector.nodes.diagnostics import Diagnostics  # noqa: E402
-from hdi_detector.rosio.stamps import ros_time  # noqa: E402 - not rosio.bag: it loads the bag library (~10 MB)
+from hdi_detector.rosio.stamps import header_s, ros_time  # noqa: E402 - not rosio.bag: it loads the bag library (~10 MB)
 from hdi_detector.nodes.node_main import run_node  # noqa: E402
 from hdi_detector.sysid.dnn_mrft import DEFAULT_MODEL, DnnMrftModel  # noqa: E402
 from hdi_detector.nodes.param_setter import GainHandover, ParamSetter  # noqa: E402
@@ -89,10 +89,6 @@ REQUEST_PERIOD_S = 0.05
 RESULT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # How long the vehicle (feature node) may take to accept the gains (G) [s, wall]; the result waits for the vehicle.
 GAINS_TIMEOUT_S = 5.0
-
-
-def _stamp_s(header) -> float:
-    return header.stamp.sec + 1e-9 * header.stamp.nanosec
 
 
 def _float_desc(description: str, lo: float, hi: float) -> ParameterDescriptor:
@@ -275,12 +271,12 @@ class SysidNode(Node):
 
     def _on_motors(self, msg: MotorCommands) -> None:
         if not self._session.running:   # the relay's own commands are not the hover level
-            self._hover.add(_stamp_s(msg.header), msg.commands)
+            self._hover.add(header_s(msg.header), msg.commands)
 
     def _on_odom(self, msg: Odometry) -> None:
         self.received['odom'] += 1
         v = msg.twist.twist.linear
-        stamp = _stamp_s(msg.header)
+        stamp = header_s(msg.header)
         self._odom = (stamp, float(msg.pose.pose.position.z), math.sqrt(v.x * v.x + v.y * v.y + v.z * v.z))
         if self._measurement == 'odom':
             self._measure(stamp, float(msg.pose.pose.position.z))
@@ -288,14 +284,14 @@ class SysidNode(Node):
     def _on_mocap(self, msg: PoseStamped) -> None:
         self.received['mocap'] += 1
         if self._measurement == 'mocap':
-            self._measure(_stamp_s(msg.header), float(msg.pose.position.z))
+            self._measure(header_s(msg.header), float(msg.pose.position.z))
 
     def _on_applied(self, msg: ControllerOverride) -> None:
         if msg.channel != ControllerOverride.CHANNEL_Z:
             return
         with self._lock:
             beta = float(msg.mrft_beta) if msg.mode == ControllerOverride.MODE_MRFT else math.nan
-            out = self._session.applied(_stamp_s(msg.header), bool(msg.active), float(msg.command), beta)
+            out = self._session.applied(header_s(msg.header), bool(msg.active), float(msg.command), beta)
         if out is not None:
             self._apply(out)
 

@@ -40,9 +40,19 @@ def time_ns(time_msg: Any) -> int:
     return time_msg.sec * NS_PER_S + time_msg.nanosec
 
 
+def time_s(time_msg: Any) -> float:
+    """A builtin_interfaces/Time message (a stamp, a /clock) in seconds."""
+    return time_msg.sec + time_msg.nanosec * 1e-9
+
+
 def header_s(header: Any) -> float:
     """A std_msgs/Header's stamp in seconds."""
-    return header.stamp.sec + header.stamp.nanosec * 1e-9
+    return time_s(header.stamp)
+
+
+def set_time_ns(time_msg: Any, t_ns: int) -> None:
+    """Write integer nanoseconds into a builtin_interfaces/Time message."""
+    time_msg.sec, time_msg.nanosec = divmod(int(t_ns), NS_PER_S)
 
 
 def msg_stamp_ns(msg: Any) -> int | None:

@@ -24,7 +24,7 @@ from rosgraph_msgs.msg import Clock
 
 from hdi_detector.rosio.bag import BagError, bag_topics, iter_messages
 from hdi_detector.nodes import lockstep as ls
-from hdi_detector.rosio.stamps import header_stamp_ns
+from hdi_detector.rosio.stamps import header_stamp_ns, set_time_ns
 from hdi_detector.system.playback import Pacer, lockstep_batches, message_class
 from hdi_detector.rosio.topics import BEST_EFFORT_TOPICS
 
@@ -119,7 +119,7 @@ class BagPlayer(Node):
                 time.sleep(delay)
             if self._clock_pub is not None:
                 clock = Clock()
-                clock.clock.sec, clock.clock.nanosec = divmod(rec.stamp_ns, 1_000_000_000)
+                set_time_ns(clock.clock, rec.stamp_ns)
                 self._clock_pub.publish(clock)
             pub.publish(rec.data)
             self.published += 1
@@ -159,7 +159,7 @@ class BagPlayer(Node):
                     barrier.published('/' + rec.topic.lstrip('/'), header_stamp_ns(rec.data))
                     self.published += 1
                 if self._clock_pub is not None:
-                    clock.clock.sec, clock.clock.nanosec = divmod(boundary_ns, 1_000_000_000)
+                    set_time_ns(clock.clock, boundary_ns)
                     self._clock_pub.publish(clock)
                 wait(lambda: not barrier.blockers(),
                      lambda: f'batch at {boundary_ns * 1e-9:.3f} s not consumed: {barrier.blockers()}')

@@ -25,6 +25,7 @@ from std_msgs.msg import Float64
 
 from hdi_detector import cli
 from hdi_detector.rosio.bag import read_bag
+from hdi_detector.rosio.stamps import time_s
 from hdi_detector.nodes import lockstep as ls
 from hdi_detector.ros_env import enforce_loopback
 from hdi_detector.system.bringup import ONBOARD_NODES, SENSOR_SUBSCRIBERS, onboard_specs, platform_params_file, sim_specs
@@ -97,7 +98,7 @@ def run_flight(out_dir: Path, platform: str, scenario: str, real_time_factor: fl
     executor = SingleThreadedExecutor(context=ctx)
     executor.add_node(node)
     sim_time = {'t': 0.0, 'paused': -1.0}
-    node.create_subscription(Clock, '/clock', lambda m: sim_time.update(t=m.clock.sec + m.clock.nanosec * 1e-9), 10)
+    node.create_subscription(Clock, '/clock', lambda m: sim_time.update(t=time_s(m.clock)), 10)
     acks: dict[str, ls.Ack] = {}   # lock-step participant -> its newest ack
     if lockstep:
         node.create_subscription(ls.ack_type(), ls.ACK_TOPIC,

@@ -23,6 +23,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
 from hdi_detector.rosio.bag import BagError, BagWriter
+from hdi_detector.rosio.stamps import time_ns
 from hdi_detector.system.playback import message_class
 from hdi_detector.rosio.topics import ALL_TOPICS, BEST_EFFORT_TOPICS, LATCHED_TOPICS
 
@@ -147,7 +148,7 @@ def record_until_stopped(node: Node, recorder: BagRecorder, stop: dict, use_sim_
         with clock_sub.handle:
             while (got := clock_sub.handle.take_message(Clock, False)) is not None:
                 c = got[0].clock
-                recorder.clock_ns = c.sec * 1_000_000_000 + c.nanosec
+                recorder.clock_ns = time_ns(c)
 
     quiet_since: float | None = None
     try:
