@@ -31,7 +31,7 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <!-- pip keys (no Ubuntu 24.04 package): rosdep runs pip for them. rosbags brings its own lz4 and
-       backports.zstd (its pip requirements), which hdi_detector.mcap_fast imports. -->
+       backports.zstd (its pip requirements), which hdi_detector.rosio.mcap imports for compressed chunks. -->
   <exec_depend>python3-pymavlink-pip</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
   <!-- torch is needed to train (train, evaluate, tests, the detector's optional torch step), not to run the

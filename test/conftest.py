@@ -11,7 +11,33 @@ from hdi_detector.ros_env import enforce_loopback, loopback_env
 
 enforce_loopback()
 # A distinct domain per pytest process, so parallel sessions on one machine never see each other.
-TEST_DOMAIN_ID = int(os.environ.get('HDI_TEST_DOMAIN_ID', 10 + os.getpid() % 90))
+_DOMAIN_LOCKS: list = []
+
+
+def _claim_domain_id() -> int:
+    """A DDS domain no other test session on this machine holds: concurrent sessions (two checkouts, a CI job
+    beside a developer's run) on one domain would hear each other's /clock and topics. Held by an flock on a
+    file in the temp dir until this process ends; HDI_TEST_DOMAIN_ID forces one."""
+    forced = os.environ.get('HDI_TEST_DOMAIN_ID')
+    if forced:
+        return int(forced)
+    import fcntl
+    import tempfile
+    start = os.getpid() % 90
+    for k in range(90):
+        domain = 10 + (start + k) % 90
+        lock = open(os.path.join(tempfile.gettempdir(), f'hdi_test_domain_{domain}.lock'), 'w')
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            lock.close()
+            continue
+        _DOMAIN_LOCKS.append(lock)
+        return domain
+    raise RuntimeError('no free ROS_DOMAIN_ID in 10..99 for the tests (90 test sessions running?)')
+
+
+TEST_DOMAIN_ID = _claim_domain_id()
 os.environ['ROS_DOMAIN_ID'] = str(TEST_DOMAIN_ID)
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
