@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from hdi_detector.rosio import bag as bag_io
+from hdi_detector.rosio.topics import SIMULATOR_TOPICS
 from hdi_detector.features.compute import yaw_from_q
 from hdi_detector.features.extractor import DEFAULT_RATE_HZ, FeatureExtractor, FeatureStep
 from hdi_detector.interactions import CLASS_NAMES
@@ -69,9 +70,7 @@ def _wxyz(t: bag_io.TopicArrays, prefix: str) -> np.ndarray:
     return np.stack([t[f'{prefix}.{a}'] for a in 'wxyz'], axis=1).astype(np.float64)
 
 
-EXPECTED_TYPES = {IMU_TOPIC: 'sensor_msgs/msg/Imu', MOCAP_TOPIC: 'geometry_msgs/msg/PoseStamped',
-                  SETPOINT_TOPIC: 'geometry_msgs/msg/PoseStamped', MOTORS_TOPIC: 'hdi_detector_msgs/msg/MotorCommands',
-                  LABEL_TOPIC: 'hdi_detector_msgs/msg/InteractionLabel'}
+EXPECTED_TYPES = {t: SIMULATOR_TOPICS[t] for t in (IMU_TOPIC, MOCAP_TOPIC, SETPOINT_TOPIC, MOTORS_TOPIC, LABEL_TOPIC)}
 
 
 def read_streams(path: str | Path) -> BagStreams:

@@ -9,6 +9,7 @@ import pytest
 from hdi_detector.rosio import bag as bag_io
 from hdi_detector.interactions import Interaction
 from hdi_detector.sim import Simulator, run_scenario
+from hdi_detector.rosio.topics import SIMULATOR_TOPICS
 from hdi_detector.sim import bag as simbag
 from hdi_detector.sim.generate import RANGES, generate, main, random_flight, scenario_with_overrides
 from hdi_detector.sim.simulator import BatchSimulator
@@ -29,7 +30,7 @@ def test_flight_bag_round_trip(flight, tmp_path):
     path = tmp_path / 'bag'
     simbag.write_flight_bag(flight, path)
     bag = bag_io.read_bag(path)
-    assert set(bag) == set(simbag.TOPIC_TYPES)
+    assert set(bag) == set(SIMULATOR_TOPICS)
     imu = bag['imu/data_raw']
     assert np.allclose(imu.stamp_s, flight.imu.stamp_s, rtol=0, atol=1e-9)   # ns resolution
     assert np.array_equal(imu['linear_acceleration.z'], flight.imu.accel_mps2[:, 2])

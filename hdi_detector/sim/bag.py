@@ -35,9 +35,6 @@ from hdi_detector.rosio.topics import SIMULATOR_TOPICS
 from hdi_detector.sim import messages as sm
 from hdi_detector.sim.simulator import FlightLog
 
-TOPIC_TYPES = SIMULATOR_TOPICS
-
-
 def _template(mmap: sm.MessageMap, constants: dict[str, Any]) -> CdrTemplate:
     defs = rosbag.typestore().fielddefs
     return CdrTemplate(defs, mmap.msgtype, serialize_fixed(defs, mmap.msgtype, constants))
@@ -109,7 +106,7 @@ def write_flight_bag(log: FlightLog, path: str | os.PathLike, storage: str = 'mc
     names = ['/' + t.lstrip('/') for t in topics]
     with rosbag.BagWriter(path, storage=storage, compress=compress) as writer:
         for t, name in zip(topics, names):
-            writer.add_topic(name, TOPIC_TYPES[t])
+            writer.add_topic(name, SIMULATOR_TOPICS[t])
         raws = [encoded[t][1] for t in topics]
         which_o, index_o = which[order].tolist(), index[order].tolist()
         writer.write_many(names, which_o, stamps[order].tolist(), [raws[w][i] for w, i in zip(which_o, index_o)])
