@@ -2,7 +2,7 @@
 
 Modules: ``frames`` (MAVROS ftf conversions), ``time_sync`` (autopilot time -> ROS time),
 ``motors`` (actuator outputs -> MotorCommands numbering), ``connection`` (connection strings),
-``samples`` (its configuration, outputs and link states), ``bridge`` (MavlinkBridge), ``peer`` (a pymavlink autopilot stand-in for tests, benchmarks and demos).
+``bridge`` (MavlinkBridge), ``peer`` (a pymavlink autopilot stand-in for tests, benchmarks and demos).
 """
 from hdi_detector.mavlink.bridge import MavlinkBridge
 from hdi_detector.mavlink.samples import (AttitudeSample, BridgeConfig, BridgeStatus, ImuSample, LinkEvent, LinkState,
