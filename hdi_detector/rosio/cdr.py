@@ -30,6 +30,8 @@ from typing import Any
 
 import numpy as np
 
+from hdi_detector.rosio.stamps import NS_PER_S
+
 _PRIMITIVES = {
     'bool': '?', 'byte': 'u1', 'char': 'u1', 'uint8': 'u1', 'int8': 'i1', 'uint16': '<u2', 'int16': '<i2',
     'uint32': '<u4', 'int32': '<i4', 'uint64': '<u8', 'int64': '<i8', 'float32': '<f4', 'float64': '<f8',
@@ -225,7 +227,6 @@ def _decode_layout(leaves: list[tuple], rows: np.ndarray) -> dict[str, np.ndarra
 # ----------------------------------------------------------------------------------------------- encoding
 _STRUCT_CODES = {'?': '?', 'u1': 'B', 'i1': 'b', '<u2': 'H', '<i2': 'h', '<u4': 'I', '<i4': 'i', '<u8': 'Q',
                  '<i8': 'q', '<f4': 'f', '<f8': 'd'}
-_NS_PER_S = 1_000_000_000
 
 
 class CdrTemplate:
@@ -244,7 +245,7 @@ class CdrTemplate:
         self.template = np.frombuffer(bytes(sample), dtype=np.uint8)
         self._buf = bytearray(sample)
         self._groups = [self._packer(name) for name in fill_fields]
-        self._stamp = self._packer('header.stamp') if fill_fields else None
+        self._stamp = self._packer('header.stamp') if 'header.stamp' in self.leaves else None
 
     def _packer(self, name: str) -> tuple[int, struct.Struct]:
         """(offset in the message, packer) of a leaf, or of a message's leaves lying back to back."""
@@ -270,7 +271,7 @@ class CdrTemplate:
         """The message with ``header.stamp`` = ``stamp_ns`` and ``fill_fields`` = ``groups`` (one sequence each)."""
         buf = self._buf
         offset, packer = self._stamp
-        packer.pack_into(buf, offset, *divmod(int(stamp_ns), _NS_PER_S))
+        packer.pack_into(buf, offset, *divmod(int(stamp_ns), NS_PER_S))
         for (offset, packer), values in zip(self._groups, groups, strict=True):
             packer.pack_into(buf, offset, *values)
         return bytes(buf)
@@ -289,7 +290,7 @@ class CdrTemplate:
             at = 4 + leaf[2]
             if leaf[0] == 'time':
                 ns = np.asarray(values, dtype=np.int64)
-                parts = [((ns // _NS_PER_S).astype('<i4')), ((ns % _NS_PER_S).astype('<u4'))]
+                parts = [((ns // NS_PER_S).astype('<i4')), ((ns % NS_PER_S).astype('<u4'))]
             else:
                 parts = [np.asarray(values).astype(leaf[3])]
             for col in parts:
@@ -318,7 +319,7 @@ def serialize_fixed(fielddefs: dict, msgtype: str, values: Mapping[str, Any] | N
     def walk(mtype: str, prefix: str) -> None:
         if mtype in _TIME_TYPES:
             pad(4)
-            out.extend(struct.pack('<iI', *divmod(int(values.pop(prefix, 0)), _NS_PER_S)))
+            out.extend(struct.pack('<iI', *divmod(int(values.pop(prefix, 0)), NS_PER_S)))
             return
         for name, (node, detail) in fielddefs[mtype][1]:
             full = f'{prefix}.{name}' if prefix else name
