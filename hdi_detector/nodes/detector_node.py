@@ -50,6 +50,7 @@ from hdi_detector.nodes.qos import DETECTION_QOS
 from hdi_detector.input_checks import BACKWARDS, CheckedInput
 from hdi_detector.nodes.node_guard import (NodeClock, ParameterLockParams, StampGuardParams,
                                            lock_parameters, stamp_guard)
+from hdi_detector.rosio.stamps import header_s
 from hdi_detector_msgs.msg import Detection, Features
 
 NODE_NAME = 'detector_node'
@@ -190,7 +191,7 @@ class DetectorNode(Node):
                     'Run the feature node with the feature set the model was trained on, or load the model '
                     'trained for this feature set (parameter model_path).')
             self._stream_checked = True
-        stamp_s = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        stamp_s = header_s(msg.header)
         result = self.detector.step(stamp_s, msg.names, msg.values) if self._stamp_ok(stamp_s) else None
         if result is None:
             self.get_logger().warning(

@@ -35,9 +35,11 @@ from hdi_detector.health import ERROR, OK, WARN, Status
 from hdi_detector.nodes.diagnostics import Diagnostics
 from hdi_detector.nodes.node_main import run_node
 from hdi_detector.nodes.parameters import config_from, declare_parameters, param
-from hdi_detector.mavlink.bridge import (AttitudeSample, BridgeConfig, ImuSample, LinkEvent, LinkState, MavlinkBridge,
-                                         MotorSample, PoseSample, SetpointSample)
-from hdi_detector.mavlink.cdr_patch import IMU_FIELDS, MOTOR_FIELDS, POSE_FIELDS, StampedCdrTemplate
+from hdi_detector.mavlink.bridge import MavlinkBridge
+from hdi_detector.mavlink.samples import (AttitudeSample, BridgeConfig, ImuSample, LinkEvent, LinkState, MotorSample,
+                                          PoseSample, SetpointSample)
+from hdi_detector.rosio.cdr import CdrTemplate, fielddefs_from_rclpy, rclpy_msgtype
+from hdi_detector.rosio.stamps import header_s, stamp_ns, time_ns
 from hdi_detector_msgs.msg import MotorCommands
 
 _BATCH = 8  # messages decoded per lock hold in the reader thread
@@ -130,13 +132,13 @@ def config_from_parameters(p: MavlinkBridgeNodeParams) -> BridgeConfig:
     return config_from(BridgeConfig, p, message_rates_hz=_rates(p))
 
 
-def _stamp_ns(stamp_s: float) -> int:
+def _clamped_ns(stamp_s: float) -> int:
     # Clamped at 0: in sim time before the first /clock the mapped stamps sit at or just below zero.
-    return max(int(round(stamp_s * 1e9)), 0)
+    return max(stamp_ns(stamp_s), 0)
 
 
 def _stamp(stamp_s: float):
-    return Time(nanoseconds=_stamp_ns(stamp_s)).to_msg()
+    return Time(nanoseconds=_clamped_ns(stamp_s)).to_msg()
 
 
 _PROBE_NS = 1_234_567_890_123_456_789
@@ -145,7 +147,7 @@ _PROBES = {Imu: ((0.125, -0.25, 0.5), (1.5, -2.5, 9.75)), PoseStamped: ((1.0, -2
 
 
 def _probe_matches(msg, msg_type) -> bool:
-    stamp_ok = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec == _PROBE_NS
+    stamp_ok = time_ns(msg.header.stamp) == _PROBE_NS
     groups = _PROBES[msg_type]
     if msg_type is Imu:
         w, a = msg.angular_velocity, msg.linear_acceleration
@@ -197,11 +199,11 @@ class MavlinkBridgeNode(Node):
         self._setpoint.header.frame_id = self._world_frame_id
         self._motors = MotorCommands()
         self._motors.header.frame_id = self._frame_id
-        # High-rate topics publish pre-serialised CDR with the numbers patched in (cdr_patch): measured here
-        # 27 us per Imu instead of 60 to 180 us through the message object.
-        self._fast_imu = self._fast_template(Imu, self._imu, self._frame_id, 8, IMU_FIELDS)
-        self._fast_pose = self._fast_template(PoseStamped, self._pose, self._world_frame_id, 8, POSE_FIELDS)
-        self._fast_motors = self._fast_template(MotorCommands, self._motors, self._frame_id, 4, MOTOR_FIELDS)
+        # High-rate topics publish pre-serialised CDR with the numbers written in (rosio.cdr.CdrTemplate):
+        # measured here 27 us per Imu instead of 60 to 180 us through the message object.
+        self._fast_imu = self._fast_template(Imu, self._imu, ('angular_velocity', 'linear_acceleration'))
+        self._fast_pose = self._fast_template(PoseStamped, self._pose, ('pose.position', 'pose.orientation'))
+        self._fast_motors = self._fast_template(MotorCommands, self._motors, ('commands',))
 
         self._running = True
         self._thread = threading.Thread(target=self._reader, name='mavlink_reader', daemon=True)
@@ -239,11 +241,11 @@ class MavlinkBridgeNode(Node):
                 self.get_logger().error(f'reader error: {exc!r}', throttle_duration_sec=5.0)
                 time.sleep(self._poll_timeout_s)
 
-    def _fast_template(self, msg_type, template_msg, frame_id: str, alignment: int,
-                       fields) -> StampedCdrTemplate | None:
-        """A checked CDR template (deserialising a patched probe must give the probe back), else None."""
+    def _fast_template(self, msg_type, template_msg, fields: tuple[str, ...]) -> CdrTemplate | None:
+        """A checked CDR template (deserialising a filled probe must give the probe back), else None."""
         try:
-            template = StampedCdrTemplate(serialize_message(template_msg), frame_id, alignment, fields)
+            template = CdrTemplate(fielddefs_from_rclpy(msg_type), rclpy_msgtype(msg_type),
+                                   serialize_message(template_msg), fields)
             if _probe_matches(deserialize_message(template.fill(_PROBE_NS, *_PROBES[msg_type]), msg_type), msg_type):
                 return template
         except Exception as exc:  # noqa: BLE001 - any surprise in the layout: publish the ordinary way
@@ -256,7 +258,7 @@ class MavlinkBridgeNode(Node):
         if isinstance(out, ImuSample):
             w, a = out.angular_velocity_rps, out.linear_acceleration_mps2
             if self._fast_imu is not None:
-                self._pub_imu.publish(self._fast_imu.fill(_stamp_ns(out.stamp_s), w.tolist(), a.tolist()))
+                self._pub_imu.publish(self._fast_imu.fill(_clamped_ns(out.stamp_s), w.tolist(), a.tolist()))
             else:
                 m = self._imu
                 m.header.stamp = _stamp(out.stamp_s)
@@ -268,7 +270,7 @@ class MavlinkBridgeNode(Node):
             pos, q = out.position_m.tolist(), out.q_wxyz.tolist()
             xyzw = (q[1], q[2], q[3], q[0])  # numpy [w, x, y, z] -> ROS x, y, z, w fields
             if self._fast_pose is not None:
-                self._pub_pose.publish(self._fast_pose.fill(_stamp_ns(out.stamp_s), pos, xyzw))
+                self._pub_pose.publish(self._fast_pose.fill(_clamped_ns(out.stamp_s), pos, xyzw))
             else:
                 m = self._pose
                 m.header.stamp = _stamp(out.stamp_s)
@@ -280,7 +282,7 @@ class MavlinkBridgeNode(Node):
         elif isinstance(out, MotorSample):
             u = out.commands.tolist()
             if self._fast_motors is not None:
-                self._pub_motors.publish(self._fast_motors.fill(_stamp_ns(out.stamp_s), u))
+                self._pub_motors.publish(self._fast_motors.fill(_clamped_ns(out.stamp_s), u))
             else:
                 m = self._motors
                 m.header.stamp = _stamp(out.stamp_s)
@@ -312,7 +314,7 @@ class MavlinkBridgeNode(Node):
     # ------------------------------------------------------------------ executor callbacks
     def _on_mocap(self, msg: PoseStamped) -> None:
         p, o = msg.pose.position, msg.pose.orientation
-        stamp_s = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        stamp_s = header_s(msg.header)
         with self._lock:
             self.bridge.send_mocap(stamp_s, (p.x, p.y, p.z), (o.w, o.x, o.y, o.z))  # ROS x,y,z,w -> [w, x, y, z]
 

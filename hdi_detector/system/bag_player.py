@@ -22,11 +22,12 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
-from hdi_detector.bag_io import BagError, bag_topics
+from hdi_detector.rosio.bag import BagError, bag_topics, iter_messages
 from hdi_detector.nodes import lockstep as ls
 from hdi_detector.nodes.parameters import declare_parameters, param
-from hdi_detector.system.playback import Pacer, header_stamp_ns, iter_bag, lockstep_batches, message_class
-from hdi_detector.system.topics import BEST_EFFORT_TOPICS
+from hdi_detector.rosio.stamps import header_stamp_ns, set_time_ns
+from hdi_detector.system.playback import Pacer, lockstep_batches, message_class
+from hdi_detector.rosio.topics import BEST_EFFORT_TOPICS
 
 EXIT_LOCKSTEP_TIMEOUT = 3
 
@@ -102,7 +103,7 @@ class BagPlayer(Node):
             if not self.topics or topic in {t.lstrip('/') for t in self.topics}:
                 self.publisher_for('/' + topic, msgtype)
         self._wait_for_subscribers()
-        messages = iter_bag(self.bag, self.topics)
+        messages = iter_messages(self.bag, self.topics)
         if self.params.lockstep:
             return self._play_lockstep(messages)
         pacer = None
@@ -116,7 +117,7 @@ class BagPlayer(Node):
                 time.sleep(delay)
             if self._clock_pub is not None:
                 clock = Clock()
-                clock.clock.sec, clock.clock.nanosec = divmod(rec.stamp_ns, 1_000_000_000)
+                set_time_ns(clock.clock, rec.stamp_ns)
                 self._clock_pub.publish(clock)
             pub.publish(rec.data)
             self.published += 1
@@ -156,7 +157,7 @@ class BagPlayer(Node):
                     barrier.published('/' + rec.topic.lstrip('/'), header_stamp_ns(rec.data))
                     self.published += 1
                 if self._clock_pub is not None:
-                    clock.clock.sec, clock.clock.nanosec = divmod(boundary_ns, 1_000_000_000)
+                    set_time_ns(clock.clock, boundary_ns)
                     self._clock_pub.publish(clock)
                 wait(lambda: not barrier.blockers(),
                      lambda: f'batch at {boundary_ns * 1e-9:.3f} s not consumed: {barrier.blockers()}')

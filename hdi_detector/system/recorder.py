@@ -23,10 +23,11 @@ from pathlib import Path
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
-from hdi_detector.bag_io import BagError, BagWriter
+from hdi_detector.rosio.bag import BagError, BagWriter
+from hdi_detector.rosio.stamps import time_ns
 from hdi_detector.nodes.parameters import param
 from hdi_detector.system.playback import message_class
-from hdi_detector.system.topics import ALL_TOPICS, BEST_EFFORT_TOPICS, LATCHED_TOPICS
+from hdi_detector.rosio.topics import ALL_TOPICS, BEST_EFFORT_TOPICS, LATCHED_TOPICS
 
 DEFAULT_QUEUE_DEPTH = 20000
 WAIT_TIMEOUT_NS = 50_000_000
@@ -149,7 +150,7 @@ def record_until_stopped(node: Node, recorder: BagRecorder, stop: dict, use_sim_
         with clock_sub.handle:
             while (got := clock_sub.handle.take_message(Clock, False)) is not None:
                 c = got[0].clock
-                recorder.clock_ns = c.sec * 1_000_000_000 + c.nanosec
+                recorder.clock_ns = time_ns(c)
 
     quiet_since: float | None = None
     try:

@@ -1,7 +1,7 @@
 """What happened in a recorded flight, for people: true interactions, confirmed detections,
 gripper transitions, latencies; and a PNG figure of the signals.
 
-Works on the arrays of :func:`hdi_detector.bag_io.read_bag` (demo bags, generated bags, or a real
+Works on the arrays of :func:`hdi_detector.rosio.bag.read_bag` (demo bags, generated bags, or a real
 vehicle's bags with the same topics).
 """
 from __future__ import annotations
@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hdi_detector.bag_io import TopicArrays
+from hdi_detector.rosio.bag import TopicArrays
 from hdi_detector.interactions import Interaction
 from hdi_detector.learning.metrics import true_events
 
