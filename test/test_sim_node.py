@@ -85,7 +85,11 @@ def test_topics_arrive_and_gripper_open_drops_payload(rclpy_context, sim_proc):
         az = np.array([m.linear_acceleration.z for m in imu[-200:]])
         assert abs(np.mean(az) - 9.81) < 0.3                          # REP-145: +g on z while hovering
         stamps = np.array([_stamp_s(m) for m in imu])
-        assert np.all(np.diff(stamps) > 0) and np.median(np.diff(stamps)) == pytest.approx(0.001)
+        # 1 kHz stamps on the sim clock's grid. The IMU is best effort (sensor QoS): a loaded machine may drop
+        # samples on the way to this Python subscriber, so gaps are whole periods, never a stamp off the grid.
+        steps = np.diff(stamps) / 0.001
+        assert np.all(steps >= 1 - 1e-6) and np.allclose(steps, np.round(steps), atol=1e-6), steps
+        assert np.min(np.diff(stamps)) == pytest.approx(0.001)
         mocap = peer.got['mocap'][-1]
         assert mocap.header.frame_id == 'map' and abs(mocap.pose.position.z - 1.0) < 0.05
         assert abs(mocap.pose.orientation.w) > 0.99                    # ROS x,y,z,w fields, level and yaw 0

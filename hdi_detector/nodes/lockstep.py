@@ -339,8 +339,12 @@ class Participant:
         with _LOCK:
             # Every current input (-1: nothing taken yet, so sim_node waits for it from its first step on).
             taken = {t: self.in_stamp_ns.get(t, -1) for t, _ in inputs}
-            return Ack(self.name, self.incarnation, taken, dict(_OUT_STAMP_NS),
-                       {t: n for t, n in _OUT_COUNT.items() if n}, matched, reaches)
+            # The counters are per process: report only the topics this node publishes (a process holding
+            # other nodes, e.g. a test's, must not make sim_node wait for what those published).
+            own = {pub.topic_name for pub in self.node.publishers}
+            return Ack(self.name, self.incarnation, taken,
+                       {t: s for t, s in _OUT_STAMP_NS.items() if t in own},
+                       {t: n for t, n in _OUT_COUNT.items() if n and t in own}, matched, reaches)
 
     def flush(self, force: bool = False) -> None:
         """Publish an ack when something changed, or ``force``, or ``REANNOUNCE_S`` after the last one (a
