@@ -125,7 +125,8 @@ class SysidNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
         dp = self.declare_parameter
-        h = dp('h', 5.0, _float_desc('MRFT relay amplitude h [z command units, added to the hover feed-forward]',
+        h = dp('h', 7.0, _float_desc('MRFT relay amplitude h [z command units, added to the hover feed-forward; '
+                                     '7: T1 scatter ~3 % against the calibrated input disturbances, ~6 % at 5]',
                                      1e-3, 100.0)).value
         beta = dp('beta', -0.5, _float_desc('MRFT beta (phase of the oscillation: arg G = -pi + asin(beta)); '
                                             'the shipped DNN-MRFT model is trained at -0.5', -0.95, 0.95)).value

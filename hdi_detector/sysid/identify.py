@@ -27,6 +27,7 @@ from hdi_detector.sysid.harmonic_fit import HarmonicPoint, fit_harmonics
 from hdi_detector.sysid.oscillation import (ConvergenceTest, Oscillation, harmonic_balance, measure_oscillation,
                                             rising_edges)
 from hdi_detector.sysid.mrft import MrftConfig, simulate_mrft
+from hdi_detector.sysid.pem_fit import DisturbanceModel, fit_prediction_error, prediction_error_cost
 from hdi_detector.sysid.plant_model import PlantParams, frequency_response
 from hdi_detector.sysid.time_fit import fit_time_domain, time_domain_cost
 from hdi_detector.sysid.tuning import PdGains, tune_pd
@@ -70,6 +71,7 @@ class IdentificationResult:
     fit_residual: float = float('nan')
     experiments: list[ExperimentResult] = field(default_factory=list)
     compute_time_s: float = 0.0
+    disturbance: DisturbanceModel | None = None
 
     @property
     def pd(self) -> PdGains | None:
@@ -124,7 +126,7 @@ def _contiguous(records: list[MrftRecord]) -> tuple[np.ndarray, np.ndarray, np.n
 def identify(records: list[MrftRecord], model: DnnMrftModel | None = None,
              test: ConvergenceTest = ConvergenceTest(), top_k: int = 3,
              phase_margin_rad: float = np.deg2rad(45.0), space: ParameterSpace | None = None,
-             time_domain: bool = True) -> IdentificationResult:
+             time_domain: bool = True, disturbance_model: bool = True) -> IdentificationResult:
     """Identify eq 11 from one or more MRFT records (see the module docstring). Never raises on bad data.
 
     time_domain: finish with the output-error fit on the whole (contiguous) record (``time_fit``); the
@@ -193,17 +195,27 @@ def identify(records: list[MrftRecord], model: DnnMrftModel | None = None,
         cands = ([best[0]] if best is not None else []) + [PlantParams(1.0, *c) for c, _ in starts] + \
             [PlantParams(1.0, *c) for c in FIXED_STARTS]
         # Rank the starts by their cost (one linear solve each), run the search from the best two.
-        ranked = sorted(cands, key=lambda c: time_domain_cost(t_all, e_all, u_all, c))
+        if disturbance_model:
+            ranked = sorted(cands, key=lambda c: prediction_error_cost(t_all, e_all, u_all, c))
+        else:
+            ranked = sorted(cands, key=lambda c: time_domain_cost(t_all, e_all, u_all, c))
         tbest = None
         for c in ranked[:2]:
             try:
-                fit, rms, _bias = fit_time_domain(t_all, e_all, u_all, c, bounds)
+                if disturbance_model:
+                    fit, dist = fit_prediction_error(t_all, e_all, u_all, c, bounds)
+                    rms = dist.innovation_rms
+                else:
+                    fit, rms, _bias = fit_time_domain(t_all, e_all, u_all, c, bounds)
+                    dist = None
             except ValueError:
                 continue
             if tbest is None or rms < tbest[1]:
                 tbest = (fit, rms)
+                res.disturbance = dist
         if tbest is not None:
-            best, method = tbest, 'time-domain output-error fit'
+            best = tbest
+            method = ('time-domain prediction-error fit' if disturbance_model else 'time-domain output-error fit')
     if best is None:
         res.message = '; '.join(f'beta={x.beta}: {x.oscillation.reason}' for x in res.experiments) or 'no records'
         res.compute_time_s = time.perf_counter() - t_start

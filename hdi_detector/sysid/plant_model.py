@@ -64,6 +64,11 @@ def _expm_batch(m: np.ndarray, terms: int = 18) -> np.ndarray:
     return result
 
 
+def expm(m: np.ndarray) -> np.ndarray:
+    """Matrix exponential of one square matrix (see ``_expm_batch``)."""
+    return _expm_batch(np.asarray(m, dtype=float)[None])[0]
+
+
 class LinearPlantBank:
     """N plants of eq 11 advanced together at a fixed step dt_s, discretised exactly.
 
