@@ -55,9 +55,6 @@ def late_pull_scenario(path: Path) -> Path:
     return path
 
 
-@pytest.mark.xfail(strict=False, reason='MRFT identification on the calibrated simulator (thrust noise, '
-                   'climb-rate noise, battery sag) finds T1 near 0.08 s against 0.28 s (doc/invariance.md); '
-                   'passed once lightly loaded, failed at load 18-29: a known miss of issue 16, not hidden')
 def test_unseen_platform_identifies_flies_tuned_gains_normalises_and_hands_over(tmp_path):
     from hdi_detector.nodes.sysid_node import start_action
     from hdi_detector.sysid.tuning import PlatformParams, force_equivalent_g

@@ -97,9 +97,9 @@ def test_normalisation_from_identified_parameters_matches_the_analytic_one(name)
     # The node's path: MRFT on the simulator, DNN-MRFT + fit, PD tuned; the factor computed from the
     # identified K_eq and T1 (and the tuned gains, which the vehicle flies) against the analytic one with the
     # same gains. Identification errors are ~1 % on these profiles (bench_sysid); allow 4 %. On the ideal plant
-    # (ideal_platform): with the profiles' calibrated thrust noise, climb-rate noise and battery sag this MRFT
-    # session identifies T1 ~ 0.08 s and twice the delay (K_eq / T1 +16 % to +30 %), a sysid robustness problem
-    # of its own, not part of the normalisation checked here.
+    # (ideal_platform), so that the check is the normalisation's and not the identification's scatter under the
+    # profiles' calibrated thrust noise, climb-rate noise and battery sag (K_eq / T1 within 2 % there:
+    # test_sysid_pem_fit, doc/sysid.md).
     import torch
 
     from hdi_detector.sysid.dnn_mrft import DnnMrftModel

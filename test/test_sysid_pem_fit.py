@@ -79,3 +79,28 @@ def test_without_input_disturbance_it_is_the_output_error_fit():
         assert abs(getattr(fit, k) / getattr(oe, k) - 1) < 0.03, (k, fit, oe)
     with pytest.raises(ValueError):
         fit_prediction_error(t[:5], e[:5], u[:5], start)
+
+
+def test_calibrated_simulator_identified_within_10_percent_where_output_error_is_not():
+    # The node's run in process (relay on the vehicle, the node's defaults h 7 / 9.8, beta -0.5 / -0.8, 10 s) on
+    # qdrone_payload with its calibrated thrust fluctuation, climb-rate-estimate noise and battery sag.
+    import torch
+
+    from hdi_detector.sim import load_platform, z_channel_linearisation
+    from hdi_detector.sysid.dnn_mrft import DnnMrftModel
+    from hdi_detector.sysid.identify import identify
+    from hdi_detector.sysid.sim_mrft import run_session_on_sim
+    torch.set_num_threads(1)
+    plat = load_platform('qdrone_payload')
+    z = z_channel_linearisation(plat)
+    recs = run_session_on_sim(plat, MrftConfig(h=7.0, beta=-0.5, noise_band=0.0015),
+                              MrftConfig(h=9.8, beta=-0.8, noise_band=0.0015), 10.0, np.random.default_rng(1))
+    model = DnnMrftModel.load()
+    r = identify(recs, model)
+    assert r.success and 'prediction-error' in r.message, r.message
+    assert abs(r.params.k_eq / z.k_eq - 1) < 0.10 and abs(r.params.t1_s / z.t1_s - 1) < 0.10, r.params
+    # The profile's input disturbances in z command units: climb-rate noise 0.06 m/s x 1.84 / 0.617 = 0.18 (60 ms),
+    # thrust fluctuation 1 % / 2 of 15.5 N / 0.617 = 0.13 (150 ms); one first-order model reads 0.33 at 42 ms here.
+    assert 0.2 < r.disturbance.input_std < 0.5, r.disturbance
+    oe = identify(recs, model, disturbance_model=False)
+    assert oe.params.k_eq < 0.6 * z.k_eq and oe.params.t1_s < 0.6 * z.t1_s, oe.params

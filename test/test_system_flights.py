@@ -133,15 +133,14 @@ TABLE2_PAYLOAD_G = 0.7913
 PAYLOAD_LINEAR = {'k_eq': 0.2337, 't1_s': 0.5794}   # the profile's z channel linearised at hover (= Table 2)
 
 
-@pytest.mark.xfail(strict=False, reason='MRFT identification on the calibrated simulator (thrust noise, climb-rate noise, battery sag) misses K_eq by 77 %: known miss of issue 16, open')
-def test_payload_identified_in_flight_sets_g_and_the_pull_hands_over(tmp_path):
+@pytest.fixture(scope='module')
+def payload_sysid_flight(tmp_path_factory):
     """qdrone_payload carrying the cup: sysid_node runs MRFT in the flight (the relay on the vehicle), sets G on
-    feature_node through its parameter service; the relay's oscillation looks like pulls to the detector, and
-    gripper_node refuses every release while control/override is active (and override_grace_s after); the
-    real pull afterwards is detected with the identified G and hands over."""
+    feature_node through its parameter service; a 4 N pull follows at 17 s. One flight for the two tests below
+    (the identification, and the hand-over on the pull)."""
     from hdi_detector.nodes.sysid_node import start_action
-    from hdi_detector_msgs.msg import ControllerOverride
 
+    tmp_path = tmp_path_factory.mktemp('payload_sysid')
     replies = []
     summary, data, tl = fly(tmp_path, 'payload_sysid_pull', extra_nodes=('sysid_node',),
                             overrides={'sysid_node': {'measurement': 'mocap', 'platform_kp': 40.0,
@@ -149,6 +148,17 @@ def test_payload_identified_in_flight_sets_g_and_the_pull_hands_over(tmp_path):
                                        # the vehicle config locks G; an identification flight unlocks it
                                        'feature_node': {'parameters_locked': False}},
                             actions=[(t, start_action(replies)) for t in (1.5, 2.0, 2.5, 3.0)])
+    return tmp_path, replies, summary, data, tl
+
+
+def test_payload_identified_in_flight_sets_g(payload_sysid_flight):
+    """The identification (K_eq, T1 within 10 % of the profile's linearisation, G within 5 % of Table 2's) and G
+    reaching the feature node after the run and before the pull; the relay's oscillation looks like pulls to the
+    detector, and gripper_node refuses every release while control/override is active (and override_grace_s
+    after)."""
+    from hdi_detector_msgs.msg import ControllerOverride
+
+    tmp_path, replies, summary, data, tl = payload_sysid_flight
     assert any(r.success for r in replies), replies
     ov = data['control/override']
     assert len(ov) > 100, 'the relay was requested throughout the run'
@@ -166,9 +176,20 @@ def test_payload_identified_in_flight_sets_g_and_the_pull_hands_over(tmp_path):
     changed = feats.stamp_s[np.flatnonzero(g != 1.0)]
     assert changed.size and 10.0 < changed[0] < 17.0, changed[:3]
     np.testing.assert_allclose(g[feats.stamp_s > changed[0]], r.normalisation_g)
-    ok, why = handover_verdict(tl, max_latency_s=0.5)
-    assert ok, f'with identified G={r.normalisation_g:.4f}: {why}\n{summary["timeline"]}'
-    assert tl.releases_s[0] > 17.0
+    assert not [t for t in tl.releases_s if t < 17.0], 'no release during the relay or before the pull'
     log = (tmp_path / 'payload_sysid_pull' / 'logs' / 'gripper_node.log').read_text()
     assert 'refused (controller_override)' in log or not [t for t, c in tl.confirmed if c == Interaction.PULL
                                                           and t < 17.0]
+
+
+@pytest.mark.xfail(strict=False, reason="the shipped default-sim-v3 network (trained on the old simulator) "
+                   "confirms this pull 660 ms after its onset with eq 23's G (identified 0.78; "
+                   "replay_eval on the flight's bag: 660 ms with Table 2's 0.7913 too, 450 ms with G = 1): the "
+                   "detector's, not identification's (test above), open until the retrained model ships")
+def test_payload_pull_after_identification_hands_over(payload_sysid_flight):
+    """The real pull after the run is detected with the identified G and hands the cup over within 500 ms."""
+    _tmp_path, _replies, summary, data, tl = payload_sysid_flight
+    g = data['sysid/result'].messages[0].normalisation_g
+    ok, why = handover_verdict(tl, max_latency_s=0.5)
+    assert ok, f'with identified G={g:.4f}: {why}\n{summary["timeline"]}'
+    assert tl.releases_s[0] > 17.0

@@ -87,8 +87,8 @@ def identify_and_tune(platform, seed: int) -> dict:
     from hdi_detector.sysid.mrft import MrftConfig
     from hdi_detector.sysid.sim_mrft import run_session_on_sim
     from hdi_detector.sim import z_channel_linearisation
-    recs = run_session_on_sim(platform, MrftConfig(h=5.0, beta=-0.5, noise_band=0.0015),
-                              MrftConfig(h=7.0, beta=-0.8, noise_band=0.0015), 10.0, np.random.default_rng(seed))
+    recs = run_session_on_sim(platform, MrftConfig(h=7.0, beta=-0.5, noise_band=0.0015),   # sysid_node's h, h2_ratio
+                              MrftConfig(h=9.8, beta=-0.8, noise_band=0.0015), 10.0, np.random.default_rng(seed))
     r = identify(recs, DnnMrftModel.load())
     if not r.success or r.pd is None:
         raise RuntimeError(f'identification of {platform.name} failed: {r.message}')

@@ -252,7 +252,7 @@ def main() -> None:
     ap.add_argument('--seed', type=int, default=0)
     ap.add_argument('--noise-mm', type=float, default=1.0)
     ap.add_argument('--sim-seeds', type=int, default=3)
-    ap.add_argument('--sim-h', type=float, default=5.0)
+    ap.add_argument('--sim-h', type=float, default=7.0)   # sysid_node's h
     ap.add_argument('--no-sim', action='store_true')
     ap.add_argument('--dds', action='store_true', help='only: the node graph with sysid_node over DDS')
     ap.add_argument('--rtf', type=float, default=1.0, help='sim_node real_time_factor for --dds')
