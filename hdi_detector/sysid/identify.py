@@ -224,6 +224,7 @@ def identify(records: list[MrftRecord], model: DnnMrftModel | None = None,
     for ex in res.experiments:
         if ex.pd is None and not ex.oscillation.converged:
             try:   # tuning from the oscillation the identified model predicts at this beta
+                tune_pd(1.0, 1.0, ex.h, ex.beta, phase_margin_rad)   # a beta it cannot tune: no simulation (0.8 s)
                 a0, w0 = predicted_oscillation(res.params, ex.h, ex.beta)
                 ex.pd = tune_pd(a0, w0, ex.h, ex.beta, phase_margin_rad)
             except ValueError:
