@@ -2,7 +2,8 @@
 
 Public API: :class:`MrftRelay` / :class:`MrftConfig` (eq 15), :func:`measure_oscillation`,
 :func:`harmonic_balance` (eqs 16-17), :func:`identify` (DNN-MRFT + harmonic refinement + time-domain
-output-error fit of eq 11, ``time_fit``), ``vehicle_relay`` (the relay on the vehicle, ControllerOverride
+prediction-error fit of eq 11 with an input-disturbance model, ``pem_fit``; the output-error one, ``time_fit``,
+on request), ``vehicle_relay`` (the relay on the vehicle, ControllerOverride
 MODE_MRFT), ``session`` (one run as sysid_node drives it),
 :func:`tune_pd`, :class:`PlatformParams` and :func:`normalising_factor_g` (eq 23), :class:`PlantParams`,
 :class:`DnnMrftModel` (the shipped classifier in ``sysid/models``), :func:`simulate_mrft` (linear eq 11).

@@ -6,10 +6,13 @@ DNN-MRFT classification of the cycle shape (first experiment whose beta matches 
 top-k grid candidates -> K_eq from the measured fundamental -> least-squares refinement of all four
 parameters on every measured harmonic of every experiment, started from each candidate; the fit
 with the smallest residual wins. With no model, the refinement starts from the space's centre.
-Last (``time_domain``, the default), the output-error fit of eq 11 on the whole record in the time
-domain (``time_fit``: exact response to the recorded input, maximum likelihood under white
-measurement noise), started from the best of the harmonic fit, the DNN cells and a few fixed points;
-it uses the transient and the non-steady parts too, so the run need not be steady everywhere.
+Last (``time_domain``, the default), the fit of eq 11 on the whole record in the time domain, started
+from the best of the harmonic fit, the DNN cells and a few fixed points; it uses the transient and the
+non-steady parts too, so the run need not be steady everywhere. By default (``disturbance_model``) the
+prediction-error fit of ``pem_fit`` (exact response to the recorded input plus a coloured input
+disturbance: consistent on a closed-loop record with the thrust fluctuation, climb-rate-estimate noise
+and battery sag of a real airframe); ``disturbance_model=False``: the output-error fit of ``time_fit``
+(maximum likelihood under white measurement noise only, 60 to 80 % low on K_eq and T1 with those).
 
 The shipped run (sysid_node) is one continuous test in two experiments: beta -0.5 (the DNN's) for
 the first half, then beta -0.8 with 1.4 times the amplitude (a higher frequency, where T_prop and tau
