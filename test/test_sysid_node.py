@@ -191,7 +191,7 @@ def test_sysid_node_run_over_dds(rclpy_context, ros_env, tmp_path, on_vehicle):
         assert res.channel == SystemIdentification.CHANNEL_Z
         assert abs(res.k_eq / QDRONE.k_eq - 1) < 0.1, res
         assert abs(res.t1_s / QDRONE.t1_s - 1) < 0.1, res
-        assert res.periods_used >= 3 and res.kp > 0 and res.kd > 0
+        assert res.periods_used >= 3 and res.kp > 0 and res.kd > 0, res.message
         assert 'hover motor command 0.6560' in res.message and 'motor-feature scale 0.8395' in res.message
         expected_g = normalising_factor_g(TRAINED, PlatformParams(res.k_eq, 40.0, 18.0, res.t1_s))
         assert abs(res.normalisation_g - expected_g) < 1e-9

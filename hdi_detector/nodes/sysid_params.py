@@ -22,7 +22,8 @@ class SysidNodeParams(ParameterLockParams):
     """sysid_node's parameters (read at start-up; h and noise_band_m are this node's, not MrftConfig's generic
     relay defaults)."""
 
-    h: float = param(5.0, 'MRFT relay amplitude h [z command units, added to the hover feed-forward]', (1e-3, 100.0))
+    h: float = param(7.0, 'MRFT relay amplitude h [z command units, added to the hover feed-forward; 7: T1 scatter '
+                     '~3 % against the calibrated input disturbances, ~6 % at 5]', (1e-3, 100.0))
     beta: float = param(_MRFT.beta, 'MRFT beta (phase of the oscillation: arg G = -pi + asin(beta)); the shipped '
                         'DNN-MRFT model is trained at -0.5', (-0.95, 0.95))
     noise_band_m: float = param(0.0015, 'noise band of the relay [m]: 3-5 sigma of the z noise', (0.0, 0.1))
