@@ -14,18 +14,20 @@ enforce_loopback()
 _DOMAIN_LOCKS: list = []
 
 
-def _claim_domain_id() -> int:
+def _claim_domain_id(skip: frozenset[int] | set[int] = frozenset()) -> int:
     """A DDS domain no other test session on this machine holds: concurrent sessions (two checkouts, a CI job
     beside a developer's run) on one domain would hear each other's /clock and topics. Held by an flock on a
     file in the temp dir until this process ends; HDI_TEST_DOMAIN_ID forces one."""
     forced = os.environ.get('HDI_TEST_DOMAIN_ID')
-    if forced:
+    if forced and not skip:
         return int(forced)
     import fcntl
     import tempfile
     start = os.getpid() % 90
     for k in range(90):
         domain = 10 + (start + k) % 90
+        if domain in skip:
+            continue
         lock = open(os.path.join(tempfile.gettempdir(), f'hdi_test_domain_{domain}.lock'), 'w')
         try:
             fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -38,6 +40,28 @@ def _claim_domain_id() -> int:
 
 
 TEST_DOMAIN_ID = _claim_domain_id()
+
+
+@pytest.fixture
+def private_domain():
+    """``(domain_id, rclpy context)`` on a domain of this test's own (flocked like TEST_DOMAIN_ID): nothing an
+    earlier test of this session left on the session's domain (an undestroyed publisher in this process, a
+    slow-dying node) can be matched by it. For the lock-step tests, where one stray endpoint changes what the
+    barrier waits for."""
+    import rclpy
+    from rclpy.context import Context
+
+    held = len(_DOMAIN_LOCKS)
+    domain = _claim_domain_id(skip={TEST_DOMAIN_ID})
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    try:
+        yield domain, ctx
+    finally:
+        ctx.try_shutdown()
+        for lock in _DOMAIN_LOCKS[held:]:
+            lock.close()
+        del _DOMAIN_LOCKS[held:]
 os.environ['ROS_DOMAIN_ID'] = str(TEST_DOMAIN_ID)
 
 REPO_ROOT = Path(__file__).resolve().parents[1]

@@ -157,6 +157,19 @@ def test_overload_error_byte_is_a_fault_and_reconnect_rearms(servo):
     assert not rearmed.fault and servo.model.read('torque_enable') == 1
 
 
+def test_short_status_packet_is_a_communication_error_not_a_fault(servo):
+    # A partial answer is a timing miss on the line (a loaded host reads early): reported as a comm error,
+    # which ServoWorker escalates only when it repeats; the next poll reads the servo as before.
+    g = make(servo, retries=1)
+    assert not g.connect().fault
+    servo.model.short_status_count = 1
+    status = g.poll()
+    assert 'short read' in status.comm_error and not status.fault and status.connected
+    assert g.counters['short_read'] == 1
+    again = g.poll()
+    assert not again.comm_error and not again.fault and again.present_position == status.present_position
+
+
 def test_silent_servo_times_out_within_bounded_time(servo):
     g = make(servo, retries=3)   # the generous latency term: a loaded machine must not fail the connect
     assert not g.connect().fault

@@ -9,7 +9,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 
-from conftest import REPO_ROOT, TEST_DOMAIN_ID
+from conftest import REPO_ROOT
 from hdi_detector.artifact.pt import load_artifact
 from hdi_detector.nodes.lockstep import Participant
 from hdi_detector.system.processes import NodeSpec, ProcessGroup
@@ -34,7 +34,7 @@ def test_replay_eval_refuses_what_is_not_a_bag(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_live_detections_equal_offline_on_the_same_bag(tmp_path, rclpy_context):
+def test_live_detections_equal_offline_on_the_same_bag(tmp_path, private_domain):
     """The bag played lock-step into the live estimator, feature and detector nodes (each batch consumed before
     the next, in the offline path's merge order): the live graph computes what replay_eval computes, on every
     step, whatever the load: the same steps, the same class at each (100 %), the same confirmed events."""
@@ -48,6 +48,7 @@ def test_live_detections_equal_offline_on_the_same_bag(tmp_path, rclpy_context):
     off_cls = np.array([r.interaction for r in offline.detections])
     off_p = np.stack([r.probabilities for r in offline.detections])
 
+    domain, rclpy_context = private_domain   # a stray endpoint of an earlier test would change the barrier
     node = rclpy.create_node('replay_listener', context=rclpy_context,
                              parameter_overrides=[Parameter('use_sim_time', value=True)])
     live: list[Detection] = []
@@ -57,7 +58,7 @@ def test_live_detections_equal_offline_on_the_same_bag(tmp_path, rclpy_context):
     executor = SingleThreadedExecutor(context=rclpy_context)
     executor.add_node(node)
     chain = ('estimator_node', 'feature_node', 'detector_node')
-    with ProcessGroup(tmp_path / 'logs', TEST_DOMAIN_ID) as group:
+    with ProcessGroup(tmp_path / 'logs', domain) as group:
         for name in chain:
             group.start(NodeSpec(name, name, params={'use_sim_time': True, 'lockstep': True}))
         player = group.start(NodeSpec('bag_player', 'bag_player', params={

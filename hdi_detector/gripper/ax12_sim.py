@@ -5,12 +5,11 @@ The real driver and the real dynamixel-sdk talk to it through a real serial devi
 control table, answers PING / READ / WRITE / REG_WRITE / ACTION / RESET / SYNC_WRITE with status packets
 carrying the error byte, honours the status return level and return delay time, moves toward the goal
 position at the set moving speed over (wall-clock) time, and can inject faults: an overload at a position,
-a jam, corrupted or missing status packets, a wrong baud rate on the port (no answer) and an unplug
-(the pty is closed, the device path vanishes).
+a jam, corrupted, short or missing status packets, a wrong baud rate (no answer) and an unplug (the pty is
+closed, the device path vanishes).
 
-Bad instruction checksum: the e-manual's error bit 4 ("checksum of the instruction packet is
-incorrect") is reported in a status packet; ``bad_checksum='drop'`` makes the servo ignore such packets
-instead (no status at all). Either way the instruction is not executed.
+Bad instruction checksum: reported in a status packet (the e-manual's error bit 4, "checksum of the instruction
+packet is incorrect"), or ignored with ``bad_checksum='drop'`` (no status). Either way nothing is executed.
 
 Run as a process: ``ax12_sim --link /tmp/ttyAX12`` prints ``AX12_SIM_PORT <path>`` on stdout;
 SIGUSR1 unplugs, SIGUSR2 injects an overload, SIGINT/SIGTERM stop. In-process: ``Ax12PtyServer``.
@@ -75,6 +74,7 @@ class Ax12Model:
         self.holding_load: int = 0            # Present Load magnitude while still (e.g. a gripped cup)
         self.corrupt_status_count = 0         # corrupt the checksum of the next N status packets
         self.drop_status_count = 0            # send nothing for the next N status packets
+        self.short_status_count = 0           # answer the next N reads with their first data byte only
         self.silent = False                   # no status packets at all (servo unpowered)
         self.counters: dict[str, int] = {'packets': 0, 'bad_checksum': 0, 'not_for_me': 0, 'status_sent': 0}
         self.goal_written_mono = 0.0  # time.monotonic() when the last goal position write was executed
@@ -216,6 +216,8 @@ class Ax12Model:
         if self.drop_status_count > 0:
             self.drop_status_count -= 1
             return None
+        if self.short_status_count > 0 and len(data) > 1:
+            self.short_status_count, data = self.short_status_count - 1, data[:1]
         pkt = bytearray(p.status_packet(self.servo_id, error | self._hardware_error, data))
         if self.corrupt_status_count > 0:
             self.corrupt_status_count -= 1

@@ -253,7 +253,10 @@ class DynamixelGripper:
         except _NoAnswer as exc:
             return self._soft(str(exc))
         if len(data) < _POLL_LEN:
-            return self._fail(f'short read of the control table ({len(data)} of {_POLL_LEN} bytes)', error)
+            # A partial status packet is a timing miss on the line (a loaded host read it early), not the
+            # servo's fault: a communication error, which ServoWorker escalates to FAULT when it repeats.
+            self.counters['short_read'] += 1
+            return self._soft(f'short read of the control table ({len(data)} of {_POLL_LEN} bytes)')
 
         def word(address: int) -> int:
             i = address - _POLL_START
