@@ -168,6 +168,12 @@ def test_short_status_packet_is_a_communication_error_not_a_fault(servo):
     assert g.counters['short_read'] == 1
     again = g.poll()
     assert not again.comm_error and not again.fault and again.present_position == status.present_position
+    # With retries the read is asked again after the line settles: one short packet costs nothing.
+    g2 = make(servo, retries=3)
+    assert not g2.connect().fault
+    servo.model.short_status_count = 1
+    ok = g2.poll()
+    assert not ok.comm_error and not ok.fault and g2.counters['short_read'] == 1
 
 
 def test_silent_servo_times_out_within_bounded_time(servo):

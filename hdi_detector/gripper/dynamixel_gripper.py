@@ -38,6 +38,9 @@ class _PortGone(Exception):
     """The serial device failed (unplugged, closed, vanished)."""
 
 
+_RESYNC_S = 0.02   # longer than a status packet's return delay and transfer: a late reply has arrived by then
+
+
 class _NoAnswer(Exception):
     """No valid status packet after all retries."""
 
@@ -246,16 +249,23 @@ class DynamixelGripper:
         """One block read: torque enable, goal, speed, torque limit, present position/speed/load, moving."""
         if self._port is None:
             return self._fail('not connected')
-        try:
-            data, error = self._txrx('read status', self._packet.readTxRx, _POLL_START, _POLL_LEN)
-        except _PortGone as exc:
-            return self._lost(exc)
-        except _NoAnswer as exc:
-            return self._soft(str(exc))
-        if len(data) < _POLL_LEN:
-            # A partial status packet is a timing miss on the line (a loaded host read it early), not the
-            # servo's fault: a communication error, which ServoWorker escalates to FAULT when it repeats.
+        for _ in range(self.config.retries):
+            try:
+                data, error = self._txrx('read status', self._packet.readTxRx, _POLL_START, _POLL_LEN)
+            except _PortGone as exc:
+                return self._lost(exc)
+            except _NoAnswer as exc:
+                return self._soft(str(exc))
+            if len(data) == _POLL_LEN:
+                break
+            # A status packet of another length answers an earlier request: a servo (or host) slowed past the
+            # packet timeout leaves the line one reply behind, and every later read would take its
+            # predecessor's answer. Let the late reply arrive, drop it, ask again.
             self.counters['short_read'] += 1
+            time.sleep(_RESYNC_S)
+            self._port.clearPort()
+        else:
+            # Not the servo's fault: a communication error, which ServoWorker escalates when it repeats.
             return self._soft(f'short read of the control table ({len(data)} of {_POLL_LEN} bytes)')
 
         def word(address: int) -> int:
