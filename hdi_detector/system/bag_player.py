@@ -31,6 +31,8 @@ from hdi_detector.rosio.topics import BEST_EFFORT_TOPICS
 
 EXIT_LOCKSTEP_TIMEOUT = 3
 
+RESEND_AFTER_S = 2.0   # lock-step: a batch not consumed this long has lost a best-effort sample
+
 
 class LockstepTimeout(RuntimeError):
     """A lock-step batch was not consumed in time."""
@@ -71,6 +73,8 @@ class BagPlayer(Node):
         self._pubs: dict[str, object] = {}
         self._clock_pub = self.create_publisher(Clock, '/clock', 10) if self.publish_clock else None
         self.published = 0
+        self.resent = 0            # lock-step: samples sent again after a stall (best-effort loss)
+        self._stalled_since: float | None = None
 
     def publisher_for(self, topic: str, msgtype: str):
         """Create (once) the publisher of a replayed topic, deep queue for bursts; best effort where the live
@@ -159,12 +163,33 @@ class BagPlayer(Node):
                 if self._clock_pub is not None:
                     set_time_ns(clock.clock, boundary_ns)
                     self._clock_pub.publish(clock)
-                wait(lambda: not barrier.blockers(),
+                wait(lambda: self._consumed_or_resent(barrier, batch),
                      lambda: f'batch at {boundary_ns * 1e-9:.3f} s not consumed: {barrier.blockers()}')
         finally:
             executor.remove_node(self)
             executor.shutdown()
         return self.published
+
+    def _consumed_or_resent(self, barrier, batch) -> bool:
+        """True once the batch is consumed. The sensor topics are best effort: a sample DDS dropped right after
+        matching would hold the lock-step for ever, so after RESEND_AFTER_S without progress the samples of the
+        batch on the topics a participant still lacks are sent again (counted and logged; a duplicate stamp is
+        refused, counted, by the node that did get the first copy)."""
+        blockers = barrier.blockers()
+        if not blockers:
+            self._stalled_since = None
+            return True
+        now = time.monotonic()
+        if self._stalled_since is None:
+            self._stalled_since = now
+        elif now - self._stalled_since >= RESEND_AFTER_S:
+            self._stalled_since = now
+            lacking = [rec for rec in batch if any(f" has /{rec.topic.lstrip('/')} up to" in b for b in blockers)]
+            for rec in lacking:
+                self.publisher_for(rec.topic, rec.msgtype).publish(rec.data)
+            self.resent += len(lacking)
+            self.get_logger().warning(f'lock-step: resent {len(lacking)} sample(s) of a stalled batch: {blockers}')
+        return False
 
 
 def main(args: list[str] | None = None) -> int:
