@@ -34,7 +34,7 @@ def test_replay_eval_refuses_what_is_not_a_bag(tmp_path, capsys):
 
 
 @pytest.mark.xfail(strict=False, reason='intermittent, open (issue 17): a best-effort sample of the first lock-step '
-                   'batch is sometimes never consumed (failed in 2 of 3 full-suite runs on 18 Dec on a private domain; '
+                   'batch is sometimes never consumed (failed in 1 of 2 full-suite runs on 18 Dec on a private domain, 1 of 2 before it; '
                    'the bag player now resends a stalled batch after 2 s, after which it failed 1 of 4 isolated runs, '
                    'cause not yet found)')
 @pytest.mark.slow
