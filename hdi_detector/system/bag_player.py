@@ -200,7 +200,8 @@ def main(args: list[str] | None = None) -> int:
     try:
         node = BagPlayer()
         count = node.play()
-        node.get_logger().info(f'played {count} messages from {node.bag} at rate {node.rate}')
+        node.get_logger().info(f'played {count} messages from {node.bag} at rate {node.rate}'
+                               + (f'; resent {node.resent} after lock-step stalls' if node.params.lockstep else ''))
         time.sleep(0.2)  # let the last messages leave before the publishers go away
     except BagError as err:
         (node.get_logger().error(str(err)) if node else print(err, file=sys.stderr))
