@@ -5,9 +5,11 @@ Subscribes:
               confirmed PULL may release
   odom        nav_msgs/Odometry            qos_profile_sensor_data: hover check (only |twist.linear| is used)
   control/override  hdi_detector_msgs/ControllerOverride  an identification run: no release until override_grace_s after it
-Publishes (reliable, transient local: late joiners get the last value):
-  gripper/state          hdi_detector_msgs/GripperState  on every change and at state_rate_hz
-  control/hold_position  std_msgs/Bool                   true from the confirmed pull for hold_time_s (compliance)
+Publishes:
+  gripper/state          hdi_detector_msgs/GripperState  reliable, volatile, depth 10: on every change and at
+                         state_rate_hz (the periodic state serves late joiners)
+  control/hold_position  std_msgs/Bool                   reliable, transient local, depth 1 (a late joiner
+                         gets the last value): true from the confirmed pull for hold_time_s (compliance)
   /diagnostics           diagnostic_msgs/DiagnosticArray 1 Hz (reliable, depth 10): state, fault, refusals by
                          reason, release latencies, driver counters (retries, timeouts, port losses)
 Services (std_srvs/Trigger):
