@@ -2,6 +2,11 @@
 
 The sample bags must decode exactly as they did before the engine was shared: ``test/data/bag_decode_digests.json``
 holds digests of every array ``read_bag`` gave for bags/ with the code of commit 7682aa2 (before issue 18.3).
+When bags/ was regenerated with the current generator (issue 19: absolute topic names, frame ``map`` instead of
+``world``), only the digests of ``header.frame_id`` and of the raw bytes of the four topics with a world frame
+changed (mocap/pose, setpoint, ground_truth/odom, ground_truth/interaction); every number, stamp and receive
+time kept its digest, and the file was rewritten from the new bags. bags/ must also be what the generator
+writes today (``test_sample_bag_is_what_the_generator_writes``).
 """
 from __future__ import annotations
 
@@ -14,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from hdi_detector.rosio import bag as rosbag
 from hdi_detector.rosio import cdr, mcap
@@ -43,6 +49,36 @@ def test_sample_bags_decode_as_recorded_before_the_move(name):
         assert _digest(arrays.stamp_s) == w['stamp_s'] and _digest(arrays.recv_s) == w['recv_s']
         assert hashlib.sha256(b''.join(arrays.raw)).hexdigest()[:16] == w['raw']
         assert {f: _digest(v) for f, v in arrays.fields.items()} == w['fields'], topic
+
+
+def test_sample_bags_name_topics_absolutely():
+    """As ``ros2 bag record`` stores them (a ROS user's own bags): /imu/data_raw, not imu/data_raw."""
+    for meta in sorted(BAGS.glob('*/metadata.yaml')):
+        info = yaml.safe_load(meta.read_text())['rosbag2_bagfile_information']
+        names = [t['topic_metadata']['name'] for t in info['topics_with_message_count']]
+        channels = [topic for f in info['relative_file_paths'] for topic in mcap.read_mcap(meta.parent / f)]
+        assert len(names) == 6 and all(n.startswith('/') for n in names), (meta.parent.name, names)
+        assert sorted(channels) == sorted(names), meta.parent.name
+
+
+def test_sample_bag_is_what_the_generator_writes(tmp_path):
+    """bags/README.md's command reproduces the sample bags byte for byte (the shortest one here: ~1 s)."""
+    from hdi_detector.sim import generate
+    name = 'payload_handover'
+    assert generate.main(['--out', str(tmp_path), '--seed', '1', '--scenario', name]) == 0
+    new, old = tmp_path / name, BAGS / name
+    a, b = rosbag.read_bag(new), rosbag.read_bag(old)
+    assert sorted(a) == sorted(b)
+    for topic in a:   # first the messages, so a failure says whether only the compressed bytes moved
+        assert a[topic].msgtype == b[topic].msgtype, topic
+        np.testing.assert_array_equal(a[topic].recv_s, b[topic].recv_s, err_msg=topic)
+        assert list(a[topic].raw) == list(b[topic].raw), f'{topic}: messages differ from bags/{name}'
+    assert (new / 'metadata.yaml').read_text() == (old / 'metadata.yaml').read_text()
+    # The same messages compressed by another zstd build could differ here without any message changing.
+    assert (new / f'{name}.mcap').read_bytes() == (old / f'{name}.mcap').read_bytes(), 'same messages, other bytes'
+    summary = json.loads((tmp_path / 'manifest.json').read_text())['flights_summary']
+    shipped = json.loads((BAGS / 'manifest.json').read_text())['flights_summary']
+    assert summary == [s for s in shipped if s['bag'] == name]
 
 
 def _sample(store, msgtype: str):

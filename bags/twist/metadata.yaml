@@ -21,7 +21,7 @@ rosbag2_bagfile_information:
   topics_with_message_count:
   - message_count: 12000
     topic_metadata:
-      name: imu/data_raw
+      name: /imu/data_raw
       offered_qos_profiles: []
       serialization_format: cdr
       type: sensor_msgs/msg/Imu
@@ -29,7 +29,7 @@ rosbag2_bagfile_information:
         RIHS01_7d9a00ff131080897a5ec7e26e315954b8eae3353c3f995c55faf71574000b5b
   - message_count: 3000
     topic_metadata:
-      name: mocap/pose
+      name: /mocap/pose
       offered_qos_profiles: []
       serialization_format: cdr
       type: geometry_msgs/msg/PoseStamped
@@ -37,7 +37,7 @@ rosbag2_bagfile_information:
         RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8
   - message_count: 12000
     topic_metadata:
-      name: motor_commands
+      name: /motor_commands
       offered_qos_profiles: []
       serialization_format: cdr
       type: hdi_detector_msgs/msg/MotorCommands
@@ -45,7 +45,7 @@ rosbag2_bagfile_information:
         RIHS01_5f907799d638f2f0b1ee80c9c8ab1fb68bed423ba467fc480140acb64059c0ab
   - message_count: 3000
     topic_metadata:
-      name: setpoint
+      name: /setpoint
       offered_qos_profiles: []
       serialization_format: cdr
       type: geometry_msgs/msg/PoseStamped
@@ -53,7 +53,7 @@ rosbag2_bagfile_information:
         RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8
   - message_count: 3000
     topic_metadata:
-      name: ground_truth/odom
+      name: /ground_truth/odom
       offered_qos_profiles: []
       serialization_format: cdr
       type: nav_msgs/msg/Odometry
@@ -61,7 +61,7 @@ rosbag2_bagfile_information:
         RIHS01_3cc97dc7fb7502f8714462c526d369e35b603cfc34d946e3f2eda2766dfec6e0
   - message_count: 3000
     topic_metadata:
-      name: ground_truth/interaction
+      name: /ground_truth/interaction
       offered_qos_profiles: []
       serialization_format: cdr
       type: hdi_detector_msgs/msg/InteractionLabel
