@@ -109,8 +109,9 @@ def run_streams(streams: BagStreams, extractor: FeatureExtractor, estimator=None
     ``on_steps(new_steps, estimator)`` each state that closed feature steps (at the feature rate: cheap).
 
     Message by message as the nodes get them, through the methods the nodes call, on Python floats
-    (``Estimator.update_imu_floats``, ``FeatureExtractor.update_state_floats``: the same arithmetic as
-    ``update_imu`` / ``update_state`` without a numpy array per 1 kHz sample; tested equal).
+    (``Estimator.update_imu_floats`` / ``update_mocap_floats``, ``FeatureExtractor.update_state_floats`` /
+    ``update_motors_floats`` / ``update_setpoint_floats``: the implementations behind ``update_imu``,
+    ``update_state``, ..., without a numpy array or a conversion per message; tested equal).
     """
     if estimator is None:
         from hdi_detector.estimation import Estimator
@@ -118,35 +119,35 @@ def run_streams(streams: BagStreams, extractor: FeatureExtractor, estimator=None
     steps: list[FeatureStep] = []
     kinds, index = merged_order(streams)
     s = streams
-    # Columns as lists of Python floats once, instead of a numpy row (and its conversion) per message.
-    imu_t = s.imu_stamp_s.tolist()
-    (gx, gy, gz), (ax, ay, az) = s.gyro_rps.T.tolist(), s.accel_mps2.T.tolist()  # columns: cheaper than rows
-    mocap_t, mocap_p, mocap_q = s.mocap_stamp_s.tolist(), s.mocap_position_m.tolist(), s.mocap_q_wxyz.tolist()
-    sp_t, sp_p, sp_yaw = s.setpoint_stamp_s.tolist(), s.setpoint_position_m.tolist(), s.setpoint_yaw_rad.tolist()
-    motors_t, motors = s.motors_stamp_s.tolist(), s.motors.tolist()
-    update_imu, update_mocap = estimator.update_imu_floats, estimator.update_mocap
-    update_state, update_motors = extractor.update_state_floats, extractor.update_motors
-    update_setpoint = extractor.update_setpoint
+    # Rows as tuples of Python floats once, instead of a numpy row (and its conversion) per message.
+    imu = list(zip(s.imu_stamp_s.tolist(), *s.gyro_rps.T.tolist(), *s.accel_mps2.T.tolist()))
+    mocap = list(zip(s.mocap_stamp_s.tolist(), *s.mocap_position_m.T.tolist(), *s.mocap_q_wxyz.T.tolist()))
+    setpoints = list(zip(s.setpoint_stamp_s.tolist(), map(tuple, s.setpoint_position_m.tolist()),
+                         s.setpoint_yaw_rad.tolist()))
+    motors = list(zip(s.motors_stamp_s.tolist(), map(tuple, s.motors.tolist())))
+    update_imu, update_mocap = estimator.update_imu_floats, estimator.update_mocap_floats
+    update_state, update_motors = extractor.update_state_floats, extractor.update_motors_floats
+    update_setpoint = extractor.update_setpoint_floats
     isfinite = math.isfinite
     for kind, i in zip(kinds.tolist(), index.tolist()):
         if kind == _IMU:
-            t = imu_t[i]
-            state = update_imu(t, gx[i], gy[i], gz[i], ax[i], ay[i], az[i])
+            row = imu[i]
+            state = update_imu(*row)
             # Like estimator_node, no state downstream before the first mocap fix (position unknown).
             if state is not None and isfinite(state[3]):
                 if on_state is not None:
                     on_state(estimator.last_output())
-                new = update_state(t, state[0], state[1], state[2])
+                new = update_state(row[0], state[0], state[1], state[2])
                 if new:
                     steps += new
                     if on_steps is not None:
                         on_steps(new, estimator)
         elif kind == _MOTORS:
-            update_motors(motors_t[i], motors[i])
+            update_motors(*motors[i])
         elif kind == _MOCAP:
-            update_mocap(mocap_t[i], mocap_p[i], mocap_q[i])
+            update_mocap(*mocap[i])
         else:
-            update_setpoint(sp_t[i], sp_p[i], sp_yaw[i])
+            update_setpoint(*setpoints[i])
     return steps
 
 
@@ -188,8 +189,7 @@ def features_from_bag(path: str | Path, feature_set: str = 'six_ez', rate_hz: fl
     on_steps = None
     if velocity_out is not None:
         def on_steps(new, est):
-            v = est.last_output().velocity_mps  # what estimator_node publishes in odom
-            velocity_out.extend([(float(v[0]), float(v[1]), float(v[2]))] * len(new))
+            velocity_out.extend([est.velocity_mps_floats()] * len(new))  # what estimator_node publishes in odom
     with cyclic_gc_paused():
         streams = read_streams(path)
         extractor = FeatureExtractor(feature_set, rate_hz, normalisation_g)

@@ -21,14 +21,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass
 
 import numpy as np
 
 from hdi_detector.estimation.madgwick import QuatTuple, madgwick_update_imu, quat_from_accel
 from hdi_detector.estimation.position_filter import PositionFilter
-from hdi_detector.estimation.quaternion import rotate_about_world_z
-from hdi_detector.geometry import GRAVITY_MPS2, wrap_angle, yaw_of
+from hdi_detector.estimation.params import EstimatorParams
+from hdi_detector.estimation.quaternion import rotate_about_world_z_cs
+from hdi_detector.geometry import wrap_angle, yaw_of
 
 # Reasons a sample is rejected (dropped, state untouched).
 IMU_NONFINITE = 'imu_nonfinite'
@@ -59,85 +60,6 @@ CLOCK_JUMP = 'clock_jump'                # IMU stamps went back for good (sim re
 MOCAP_CLOCK_JUMP = 'mocap_clock_jump'    # the same for mocap stamps
 EVENT_REASONS: tuple[str, ...] = (ACCEL_FREE_FALL, ACCEL_HIGH, IMU_GAP, MOCAP_TIMEOUT, MOCAP_RESET, CLOCK_JUMP,
                                   MOCAP_CLOCK_JUMP)
-
-
-def _param(default: float, lo: float, hi: float, doc: str):
-    """A tunable with its valid range and description (the node declares them as ROS parameters from this)."""
-    return field(default=default, metadata={'range': (lo, hi), 'doc': doc})
-
-
-@dataclass(frozen=True)
-class EstimatorParams:
-    """Estimator tuning. Defaults were chosen on the simulator (test/test_estimation_sim.py holds the bounds).
-
-    Each field carries ``metadata['range']`` (inclusive) and ``metadata['doc']``; ``estimator_node`` declares one
-    ROS parameter per field from them.
-    """
-
-    beta: float = _param(0.033, 1e-4, 10.0, (
-        'Madgwick gain [rad/s], the gradient-step rate. Madgwick suggests sqrt(3/4) * gyro error; 0.033 (the ahrs '
-        'default) keeps the hover tilt error small and rejects the short linear accelerations of touches and wind.'))
-    gravity_mps2: float = _param(GRAVITY_MPS2, 9.0, 10.5, 'Gravity removed from the world-frame acceleration [m/s^2].')
-    accel_min_mps2: float = _param(0.3 * GRAVITY_MPS2, 0.0, GRAVITY_MPS2, (
-        'Below this specific-force norm [m/s^2] (free fall, a dead sensor) the accelerometer correction is skipped '
-        'and the gyro alone is integrated.'))
-    accel_max_correction_mps2: float = _param(3.0 * GRAVITY_MPS2, GRAVITY_MPS2, 400.0, (
-        'Above this norm [m/s^2] (impacts) the accelerometer says little about gravity: correction skipped.'))
-    accel_max_mps2: float = _param(32.0 * GRAVITY_MPS2, GRAVITY_MPS2, 1000.0, (
-        'Samples beyond any accelerometer range [m/s^2] (+-16 g on the BMI160, with margin) are rejected as corrupt.'))
-    gyro_max_rps: float = _param(50.0, 1.0, 200.0, (
-        'Samples beyond any gyro range [rad/s] (2000 deg/s = 34.9 rad/s, with margin) are rejected as corrupt.'))
-    max_dt_s: float = _param(0.05, 1e-4, 10.0, (
-        'An IMU stamp gap longer than this [s] is not integrated across (the rate over the gap is unknown).'))
-    mocap_timeout_s: float = _param(0.1, 1e-3, 10.0, (
-        'Mocap older than this [s] is stale: such a fix is rejected on arrival, and the state runs on the IMU alone '
-        'once the last fix is this old.'))
-    mocap_yaw_gain: float = _param(0.05, 0.0, 1.0, (
-        'Fraction of the mocap yaw innovation applied per fix (time constant 1 / (gain * 250 Hz) = 80 ms).'))
-    mocap_position_noise_m: float = _param(0.0005, 1e-5, 1.0, (
-        'Mocap position noise, 1 sigma [m] (OptiTrack-class: 0.1 to 0.5 mm; the simulator draws 0.3 mm).'))
-    accel_noise_density: float = _param(0.1, 1e-3, 100.0, (
-        'World-acceleration error as white noise [m/s^2/sqrt(Hz)], the position filter process noise. It covers tilt '
-        'error times g and vibration, which are mostly slow biases, so the white model is conservative: on the '
-        'simulator the stated position/velocity sigmas (0.29 mm, 1.6 cm/s) are about 2x and 3x the actual RMS errors.'))
-    initial_velocity_sigma_mps: float = _param(1.0, 1e-3, 100.0, 'Prior velocity 1 sigma at the first fix [m/s].')
-    mocap_max_innovation_m: float = _param(0.3, 1e-3, 100.0, (
-        'A fix further than this [m] from the prediction is an outlier (marker swap) and rejected...'))
-    mocap_max_yaw_innovation_rad: float = _param(0.5, 1e-3, math.pi, (
-        '... as is a fix whose yaw disagrees by more than this [rad] ...'))
-    mocap_outlier_reset_count: int = field(default=25, metadata={'range': (1, 100000), 'doc': (
-        '... unless this many outliers come in a row (0.1 s at 250 Hz): then mocap is believed and the filter '
-        'restarts on it.')})
-    clock_jump_count: int = field(default=50, metadata={'range': (2, 100000), 'doc': (
-        'This many consecutive out-of-order samples mean the clock itself went back (simulator restart, bag loop, '
-        'or one corrupt future stamp before): time is re-anchored there, the attitude and position kept.')})
-    max_imu_jump_s: float = _param(1.0, 1e-3, 3600.0, (
-        'An IMU stamp more than this [s] after the last one is taken as corrupt and rejected, unless '
-        'imu_jump_count samples continue from it (an outage ended): then time is re-anchored there as a gap.'))
-    imu_jump_count: int = field(default=5, metadata={'range': (2, 100000), 'doc': (
-        'Consecutive samples, each within max_dt_s of the one before, that confirm a forward jump of the IMU '
-        'stamps as real (5 ms at 1 kHz); one corrupt future stamp alone never moves the filter time.')})
-    tilt_sigma_rad: float = _param(math.radians(0.6), 0.0, 1.0, (
-        'Roll/pitch 1 sigma [rad] reported in covariances (Madgwick has none): the worst simulator hover RMS over five '
-        'seeds (0.55 deg, mostly accelerometer bias), rounded up.'))
-    yaw_sigma_rad: float = _param(math.radians(0.5), 0.0, 1.0, (
-        'Yaw 1 sigma [rad] with fresh mocap: the simulator gives 0.02 deg RMS, but a real rigid body is only as well '
-        'aligned with the IMU as its markers were defined (tenths of a degree).'))
-    yaw_drift_rps: float = _param(math.radians(1.0), 0.0, 1.0, (
-        'Assumed yaw drift rate without mocap (gyro z bias) [rad/s]: yaw sigma grows by this times mocap_age_s.'))
-    gyro_noise_rps: float = _param(0.011, 0.0, 1.0, (
-        'Gyro noise 1 sigma per sample [rad/s], the angular-velocity covariance: BMI160 white noise at 1 kHz '
-        '(0.004) with motor vibration (0.01) as the simulator draws them while armed.'))
-
-    def __post_init__(self) -> None:
-        """Reject nonsensical tuning with a clear message (NaN included)."""
-        for f in fields(self):
-            value = getattr(self, f.name)
-            lo, hi = f.metadata['range']
-            if not lo <= value <= hi:  # False for NaN as well
-                raise ValueError(f'EstimatorParams.{f.name} must be in [{lo}, {hi}], got {value!r}')
-        if not self.accel_min_mps2 < self.accel_max_correction_mps2 <= self.accel_max_mps2:
-            raise ValueError('EstimatorParams: need accel_min_mps2 < accel_max_correction_mps2 <= accel_max_mps2')
 
 
 @dataclass(slots=True)
@@ -207,6 +129,7 @@ class Estimator:
         self._accel_min2 = p.accel_min_mps2 ** 2
         self._accel_max_correction2 = p.accel_max_correction_mps2 ** 2
         self._accel_max2 = p.accel_max_mps2 ** 2
+        self._gravity_mps2, self._mocap_timeout_s = p.gravity_mps2, p.mocap_timeout_s  # read per sample
 
     def set_params(self, params: EstimatorParams) -> None:
         """Retune on the fly (e.g. a ROS parameter change); the state carries on."""
@@ -222,7 +145,7 @@ class Estimator:
         self._q: QuatTuple = self._q_mad
         self._initialised = False
         self._imu_stamp_s = -math.inf
-        self._yaw_offset_rad = 0.0
+        self._set_yaw_offset(0.0)
         self._have_mocap = False
         self._mocap_stale = True
         self._mocap_stamp_s = -math.inf      # last mocap stamp seen (ordering)
@@ -269,7 +192,7 @@ class Estimator:
                 return self._reject(IMU_NO_GRAVITY_AT_INIT)
             # Roll/pitch from gravity; yaw from mocap when a fix came first (then no yaw offset is needed).
             self._q_mad = quat_from_accel(ax, ay, az, self._mocap_yaw_rad if self._have_mocap else 0.0)
-            self._yaw_offset_rad = 0.0
+            self._set_yaw_offset(0.0)
             self._initialised = True
             self._imu_stamp_s = stamp_s
             self._q = self._q_mad
@@ -308,7 +231,7 @@ class Estimator:
         if not usable_accel:
             self._event(ACCEL_FREE_FALL if a_norm2 < self._accel_min2 else ACCEL_HIGH)
         self._q_mad = q_mad = madgwick_update_imu(self._q_mad, gx, gy, gz, ax, ay, az, p.beta, dt_s, usable_accel)
-        self._q = rotate_about_world_z(q_mad, self._yaw_offset_rad) if self._yaw_offset_rad else q_mad
+        self._q = rotate_about_world_z_cs(q_mad, *self._yaw_cs) if self._yaw_offset_rad else q_mad
         return self._output(stamp_s, gx, gy, gz, ax, ay, az, dt_s)
 
     def _output(self, stamp_s: float, gx: float, gy: float, gz: float, ax: float, ay: float, az: float,
@@ -321,7 +244,7 @@ class Estimator:
         r10, r11, r12 = 2.0 * (qx * qy + qw * qz), 1.0 - 2.0 * (qx * qx + qz * qz), 2.0 * (qy * qz - qw * qx)
         r20, r21, r22 = 2.0 * (qx * qz - qw * qy), 2.0 * (qy * qz + qw * qx), 1.0 - 2.0 * (qx * qx + qy * qy)
         accel = (r00 * ax + r01 * ay + r02 * az, r10 * ax + r11 * ay + r12 * az,
-                 r20 * ax + r21 * ay + r22 * az - self._p.gravity_mps2)
+                 r20 * ax + r21 * ay + r22 * az - self._gravity_mps2)
         self._world_yaw_rate_rps = r20 * gx + r21 * gy + r22 * gz
         pos = self._pos
         if dt_s > 0.0:
@@ -332,7 +255,7 @@ class Estimator:
         age = stamp_s - self._mocap_fix_stamp_s
         if age < 0.0:
             age = 0.0  # the fix is newer than this IMU sample
-        if age > self._p.mocap_timeout_s and not self._mocap_stale:
+        if age > self._mocap_timeout_s and not self._mocap_stale:
             self._mocap_stale = True
             self._event(MOCAP_TIMEOUT)
         self._last = state = (q, (pos.px, pos.py, pos.pz), accel, age)
@@ -351,14 +274,18 @@ class Estimator:
     def update_mocap(self, stamp_s: float, position_m: Sequence[float] | np.ndarray,
                      q_wxyz: Sequence[float] | np.ndarray) -> bool:
         """Fuse one mocap fix (ENU position, attitude [w, x, y, z] body -> world); False when it is rejected."""
-        p = self._p
         x, y, z = _floats3(position_m, 'position_m')
         if isinstance(q_wxyz, np.ndarray):
             q_wxyz = q_wxyz.tolist()
         if len(q_wxyz) != 4:
             raise ValueError(f'q_wxyz must have 4 elements [w, x, y, z], got {len(q_wxyz)}')
-        mw, mx, my, mz = float(q_wxyz[0]), float(q_wxyz[1]), float(q_wxyz[2]), float(q_wxyz[3])
-        stamp_s = float(stamp_s)
+        return self.update_mocap_floats(float(stamp_s), x, y, z, float(q_wxyz[0]), float(q_wxyz[1]),
+                                        float(q_wxyz[2]), float(q_wxyz[3]))
+
+    def update_mocap_floats(self, stamp_s: float, x: float, y: float, z: float,
+                            mw: float, mx: float, my: float, mz: float) -> bool:
+        """``update_mocap`` on Python floats (the implementation behind it; offline replay calls it directly)."""
+        p = self._p
         if not math.isfinite(stamp_s + x + y + z + mw + mx + my + mz):
             return self._reject_fix(MOCAP_NONFINITE)
         q_norm = math.sqrt(mw * mw + mx * mx + my * my + mz * mz)
@@ -387,8 +314,8 @@ class Estimator:
             self._accept_fix(stamp_s, yaw_m)
             self._pos.reset(x, y, z)
             if self._initialised:
-                self._yaw_offset_rad = wrap_angle(yaw_m - yaw_of(self._q_mad) - self._world_yaw_rate_rps * lag_s)
-                self._q = rotate_about_world_z(self._q_mad, self._yaw_offset_rad)
+                self._set_yaw_offset(wrap_angle(yaw_m - yaw_of(self._q_mad) - self._world_yaw_rate_rps * lag_s))
+                self._q = rotate_about_world_z_cs(self._q_mad, *self._yaw_cs)
             return True
 
         pos = self._pos
@@ -404,18 +331,23 @@ class Estimator:
             # Persistently "wrong" mocap is the truth (the vehicle was displaced, or the estimate diverged).
             self._event(MOCAP_RESET)
             pos.reset(x, y, z)
-            self._yaw_offset_rad = wrap_angle(yaw_meas_offset)
+            self._set_yaw_offset(wrap_angle(yaw_meas_offset))
         elif self._mocap_stale:
             # After a dropout the IMU-only estimate has drifted: take the fix's yaw; the grown covariance makes the
             # position update snap to it.
             pos.correct(lag_s, nx, ny, nz, s)
-            self._yaw_offset_rad = wrap_angle(yaw_meas_offset)
+            self._set_yaw_offset(wrap_angle(yaw_meas_offset))
         else:
             pos.correct(lag_s, nx, ny, nz, s)
-            self._yaw_offset_rad = wrap_angle(self._yaw_offset_rad + p.mocap_yaw_gain * yaw_innov)
-        self._q = rotate_about_world_z(self._q_mad, self._yaw_offset_rad)
+            self._set_yaw_offset(wrap_angle(self._yaw_offset_rad + p.mocap_yaw_gain * yaw_innov))
+        self._q = rotate_about_world_z_cs(self._q_mad, *self._yaw_cs)
         self._accept_fix(stamp_s, yaw_m)
         return True
+
+    def _set_yaw_offset(self, yaw_rad: float) -> None:
+        # The offset changes at the mocap rate, the attitude turns by it at the IMU rate: its cos/sin once.
+        self._yaw_offset_rad = yaw_rad
+        self._yaw_cs = (math.cos(0.5 * yaw_rad), math.sin(0.5 * yaw_rad))
 
     def _accept_fix(self, stamp_s: float, yaw_m: float) -> None:
         self._have_mocap = True
@@ -466,6 +398,11 @@ class Estimator:
     def position_variance_m2(self) -> float:
         """Per-axis position variance [m^2] (isotropic: world and body frames alike)."""
         return self._pos.p00
+
+    def velocity_mps_floats(self) -> tuple[float, float, float]:
+        """ENU world velocity [m/s] now, as Python floats (``last_output().velocity_mps`` without the arrays)."""
+        pos = self._pos
+        return pos.vx, pos.vy, pos.vz
 
     def velocity_variance_m2s2(self) -> float:
         """Per-axis velocity variance [m^2/s^2] (isotropic)."""

@@ -15,8 +15,13 @@ from hdi_detector.estimation.madgwick import QuatTuple
 
 def rotate_about_world_z(q: QuatTuple, angle_rad: float) -> QuatTuple:
     """qz(angle) (x) q: the same attitude turned about world z; roll and pitch (ZYX) are unchanged, yaw += angle."""
+    return rotate_about_world_z_cs(q, math.cos(0.5 * angle_rad), math.sin(0.5 * angle_rad))
+
+
+def rotate_about_world_z_cs(q: QuatTuple, c: float, s: float) -> QuatTuple:
+    """``rotate_about_world_z`` with c, s = cos and sin of half the angle (computed once by a caller that turns
+    many attitudes by one angle)."""
     qw, qx, qy, qz = q
-    c, s = math.cos(0.5 * angle_rad), math.sin(0.5 * angle_rad)
     return c * qw - s * qz, c * qx - s * qy, c * qy + s * qx, c * qz + s * qw
 
 

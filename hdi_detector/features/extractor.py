@@ -134,20 +134,27 @@ class FeatureExtractor:
     # ---- inputs -------------------------------------------------------------------------------------
     def update_setpoint(self, stamp_s: float, position_m, yaw_rad: float) -> bool:
         """Add a position + yaw setpoint (ENU); False (counted) if rejected."""
-        px, py, pz = _floats(position_m, 3)
-        if not math.isfinite(stamp_s + px + py + pz + yaw_rad):
+        return self.update_setpoint_floats(stamp_s, _floats(position_m, 3), yaw_rad)
+
+    def update_setpoint_floats(self, stamp_s: float, p: tuple[float, float, float], yaw_rad: float) -> bool:
+        """``update_setpoint`` with the position as a tuple of three Python floats (offline replay's form)."""
+        if not math.isfinite(stamp_s + p[0] + p[1] + p[2] + yaw_rad):
             self.rejections['non_finite_setpoint'] += 1
             return False
         ns = stamp_ns(stamp_s)
         if self._setpoints and ns < self._setpoints[-1][0]:
             self.rejections['out_of_order_setpoint'] += 1
             return False
-        self._setpoints.append((ns, (px, py, pz), float(yaw_rad)))
+        self._setpoints.append((ns, p, float(yaw_rad)))
         return True
 
     def update_motors(self, stamp_s: float, commands) -> bool:
         """Add motor commands u1..u4 (0..1, numbering of MotorCommands.msg); False (counted) if rejected."""
-        u = _floats(commands, 4)
+        return self.update_motors_floats(stamp_s, _floats(commands, 4))
+
+    def update_motors_floats(self, stamp_s: float, u: tuple[float, float, float, float]) -> bool:
+        """``update_motors`` with the commands as a tuple of four Python floats (offline replay's form: 1 kHz,
+        where the conversion cost as much as the rest)."""
         if not math.isfinite(stamp_s + u[0] + u[1] + u[2] + u[3]):
             self.rejections['non_finite_motors'] += 1
             return False

@@ -441,6 +441,11 @@ def iter_messages(path: str | os.PathLike, topics: Iterable[str] = ()) -> Iterat
 def bag_topics(path: str | os.PathLike) -> dict[str, str]:
     """Map each topic of a bag (without leading '/') to its message type."""
     path = Path(path)
+    info = _mcap_info(path)
+    if info is not None:
+        # The topics rosbags' Reader lists come from the same metadata.yaml; its YAML parser (ruamel, pure
+        # Python) took ~10 ms per bag, a tenth of a short bag's replay. Reading the files is read_bag's job.
+        return {c.topic.lstrip('/'): c.msgtype for c in info.connections}
     try:
         with Reader(path) as reader:
             return {c.topic.lstrip('/'): c.msgtype for c in reader.connections}

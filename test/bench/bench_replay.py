@@ -38,7 +38,10 @@ def measure(bags: list[str], stages: bool = True) -> dict:
     from hdi_detector.detection import StreamingDetector
     from hdi_detector.estimation import Estimator
     from hdi_detector.features.extractor import FeatureExtractor
-    from hdi_detector.artifact.pt import load_artifact
+    try:
+        from hdi_detector.artifact.pt import load_artifact
+    except ImportError:  # a --baseline revision from before the artifact reader left learning/ (issue 18)
+        from hdi_detector.learning.artifact import load_artifact
     from hdi_detector.system.replay_eval import replay_bag
     art = load_artifact()
     n = art.meta.confirmation_steps
@@ -90,7 +93,9 @@ def _run_worker(bags: list[str], src: Path | None) -> dict:
     if src is not None:
         env['PYTHONPATH'] = os.pathsep.join([str(src)] + [p for p in env.get('PYTHONPATH', '').split(os.pathsep) if p])
     res = subprocess.run([sys.executable, __file__, '--worker', *bags], env=env, cwd=REPO, capture_output=True,
-                         text=True, check=True)
+                         text=True)
+    if res.returncode != 0:
+        sys.exit(f'bench_replay: the worker for {src or "the working tree"} failed:\n{res.stderr.strip()}')
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
