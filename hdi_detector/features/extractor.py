@@ -179,8 +179,10 @@ class FeatureExtractor:
                             p: tuple[float, float, float], a: tuple[float, float, float]) -> list[FeatureStep]:
         """``update_state`` from tuples of Python floats (q [w, x, y, z], position ENU, accel ENU gravity-free):
         the form ``Estimator.update_imu_floats`` returns, so offline replay converts nothing."""
-        if not math.isfinite(stamp_s + q[0] + q[1] + q[2] + q[3] + p[0] + p[1] + p[2] + a[0] + a[1] + a[2]) \
-                or q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3] < 1e-12:
+        q0, q1, q2, q3 = q
+        a0, a1, a2 = a
+        if not math.isfinite(stamp_s + q0 + q1 + q2 + q3 + p[0] + p[1] + p[2] + a0 + a1 + a2) \
+                or q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3 < 1e-12:
             self.rejections['non_finite_state'] += 1
             return []
         ns = stamp_ns(stamp_s)
@@ -203,9 +205,9 @@ class FeatureExtractor:
             self._next_boundary_ns = nxt
         self._state = (ns, q, p, a)
         acc = self._accel_sum
-        acc[0] += a[0]
-        acc[1] += a[1]
-        acc[2] += a[2]
+        acc[0] += a0
+        acc[1] += a1
+        acc[2] += a2
         self._accel_n += 1
         if ns == self._next_boundary_ns and self._held_inputs_reach(ns):
             self._close(ns, steps)

@@ -89,9 +89,10 @@ def run_state_machine(stamps_s: Sequence[float], detections: Sequence, velocitie
     sm.on_servo_status(GripperStatus(connected=True, is_closed=True, stamp_s=t0), t0, t0)
     if sm.state != HandoverState.CARRYING:
         raise RuntimeError(f'handover replay: the state machine did not start CARRYING ({sm.state.label})')
-    for k, (t, det) in enumerate(zip(stamps_s, detections)):
-        t = float(t)
-        v = (0.0, 0.0, 0.0) if velocities_mps is None else tuple(float(x) for x in velocities_mps[k])
+    # Python floats once for the whole flight (a generator per step was a tenth of this function).
+    velocities = None if velocities_mps is None else list(map(tuple, np.asarray(velocities_mps, np.float64).tolist()))
+    for k, (t, det) in enumerate(zip(np.asarray(stamps_s, dtype=np.float64).tolist(), detections)):
+        v = (0.0, 0.0, 0.0) if velocities is None else velocities[k]
         sm.on_odom(t, v, t)
         sm.tick(t, t)
         if det is None:
