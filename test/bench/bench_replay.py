@@ -65,6 +65,7 @@ def measure(bags: list[str], stages: bool = True) -> dict:
         imu_t, gyro, accel = streams.imu_stamp_s.tolist(), streams.gyro_rps.tolist(), streams.accel_mps2.tolist()
         mocap = streams.mocap_stamp_s.tolist(), streams.mocap_position_m.tolist(), streams.mocap_q_wxyz.tolist()
         fast = getattr(est, 'update_imu_floats', None)
+        fast_mocap = getattr(est, 'update_mocap_floats', None)  # what run_streams calls, where the code has it
         t = cpu()
         for kind, i in zip(kinds.tolist(), index.tolist()):
             if kind == pipeline._IMU:
@@ -74,7 +75,10 @@ def measure(bags: list[str], stages: bool = True) -> dict:
                 else:
                     est.update_imu(imu_t[i], g, a)
             elif kind == pipeline._MOCAP:
-                est.update_mocap(mocap[0][i], mocap[1][i], mocap[2][i])
+                if fast_mocap is not None:
+                    fast_mocap(mocap[0][i], *mocap[1][i], *mocap[2][i])
+                else:
+                    est.update_mocap(mocap[0][i], mocap[1][i], mocap[2][i])
         out['stages']['estimator'] += cpu() - t
         t = cpu()
         steps = pipeline.run_streams(streams, FeatureExtractor(art.feature_set, art.feature_rate_hz), Estimator())
