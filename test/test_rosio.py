@@ -61,6 +61,15 @@ def test_sample_bags_name_topics_absolutely():
         assert sorted(channels) == sorted(names), meta.parent.name
 
 
+def test_bag_topics_from_metadata_equal_rosbags_reader():
+    """bag_topics reads a plain MCAP bag's metadata.yaml itself: the same topics and types as rosbags' Reader."""
+    from rosbags.rosbag2 import Reader
+    for meta in sorted(BAGS.glob('*/metadata.yaml')):
+        with Reader(meta.parent) as reader:
+            want = {c.topic.lstrip('/'): c.msgtype for c in reader.connections}
+        assert rosbag.bag_topics(meta.parent) == want, meta.parent.name
+
+
 def test_sample_bag_is_what_the_generator_writes(tmp_path):
     """bags/README.md's command reproduces the sample bags byte for byte (the shortest one here: ~1 s)."""
     from hdi_detector.sim import generate
