@@ -134,20 +134,27 @@ class FeatureExtractor:
     # ---- inputs -------------------------------------------------------------------------------------
     def update_setpoint(self, stamp_s: float, position_m, yaw_rad: float) -> bool:
         """Add a position + yaw setpoint (ENU); False (counted) if rejected."""
-        px, py, pz = _floats(position_m, 3)
-        if not math.isfinite(stamp_s + px + py + pz + yaw_rad):
+        return self.update_setpoint_floats(stamp_s, _floats(position_m, 3), yaw_rad)
+
+    def update_setpoint_floats(self, stamp_s: float, p: tuple[float, float, float], yaw_rad: float) -> bool:
+        """``update_setpoint`` with the position as a tuple of three Python floats (offline replay's form)."""
+        if not math.isfinite(stamp_s + p[0] + p[1] + p[2] + yaw_rad):
             self.rejections['non_finite_setpoint'] += 1
             return False
         ns = stamp_ns(stamp_s)
         if self._setpoints and ns < self._setpoints[-1][0]:
             self.rejections['out_of_order_setpoint'] += 1
             return False
-        self._setpoints.append((ns, (px, py, pz), float(yaw_rad)))
+        self._setpoints.append((ns, p, float(yaw_rad)))
         return True
 
     def update_motors(self, stamp_s: float, commands) -> bool:
         """Add motor commands u1..u4 (0..1, numbering of MotorCommands.msg); False (counted) if rejected."""
-        u = _floats(commands, 4)
+        return self.update_motors_floats(stamp_s, _floats(commands, 4))
+
+    def update_motors_floats(self, stamp_s: float, u: tuple[float, float, float, float]) -> bool:
+        """``update_motors`` with the commands as a tuple of four Python floats (offline replay's form: 1 kHz,
+        where the conversion cost as much as the rest)."""
         if not math.isfinite(stamp_s + u[0] + u[1] + u[2] + u[3]):
             self.rejections['non_finite_motors'] += 1
             return False
@@ -172,8 +179,10 @@ class FeatureExtractor:
                             p: tuple[float, float, float], a: tuple[float, float, float]) -> list[FeatureStep]:
         """``update_state`` from tuples of Python floats (q [w, x, y, z], position ENU, accel ENU gravity-free):
         the form ``Estimator.update_imu_floats`` returns, so offline replay converts nothing."""
-        if not math.isfinite(stamp_s + q[0] + q[1] + q[2] + q[3] + p[0] + p[1] + p[2] + a[0] + a[1] + a[2]) \
-                or q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3] < 1e-12:
+        q0, q1, q2, q3 = q
+        a0, a1, a2 = a
+        if not math.isfinite(stamp_s + q0 + q1 + q2 + q3 + p[0] + p[1] + p[2] + a0 + a1 + a2) \
+                or q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3 < 1e-12:
             self.rejections['non_finite_state'] += 1
             return []
         ns = stamp_ns(stamp_s)
@@ -196,9 +205,9 @@ class FeatureExtractor:
             self._next_boundary_ns = nxt
         self._state = (ns, q, p, a)
         acc = self._accel_sum
-        acc[0] += a[0]
-        acc[1] += a[1]
-        acc[2] += a[2]
+        acc[0] += a0
+        acc[1] += a1
+        acc[2] += a2
         self._accel_n += 1
         if ns == self._next_boundary_ns and self._held_inputs_reach(ns):
             self._close(ns, steps)

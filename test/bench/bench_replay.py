@@ -38,7 +38,10 @@ def measure(bags: list[str], stages: bool = True) -> dict:
     from hdi_detector.detection import StreamingDetector
     from hdi_detector.estimation import Estimator
     from hdi_detector.features.extractor import FeatureExtractor
-    from hdi_detector.artifact.pt import load_artifact
+    try:
+        from hdi_detector.artifact.pt import load_artifact
+    except ImportError:  # a --baseline revision from before the artifact reader left learning/ (issue 18)
+        from hdi_detector.learning.artifact import load_artifact
     from hdi_detector.system.replay_eval import replay_bag
     art = load_artifact()
     n = art.meta.confirmation_steps
@@ -62,6 +65,7 @@ def measure(bags: list[str], stages: bool = True) -> dict:
         imu_t, gyro, accel = streams.imu_stamp_s.tolist(), streams.gyro_rps.tolist(), streams.accel_mps2.tolist()
         mocap = streams.mocap_stamp_s.tolist(), streams.mocap_position_m.tolist(), streams.mocap_q_wxyz.tolist()
         fast = getattr(est, 'update_imu_floats', None)
+        fast_mocap = getattr(est, 'update_mocap_floats', None)  # what run_streams calls, where the code has it
         t = cpu()
         for kind, i in zip(kinds.tolist(), index.tolist()):
             if kind == pipeline._IMU:
@@ -71,7 +75,10 @@ def measure(bags: list[str], stages: bool = True) -> dict:
                 else:
                     est.update_imu(imu_t[i], g, a)
             elif kind == pipeline._MOCAP:
-                est.update_mocap(mocap[0][i], mocap[1][i], mocap[2][i])
+                if fast_mocap is not None:
+                    fast_mocap(mocap[0][i], *mocap[1][i], *mocap[2][i])
+                else:
+                    est.update_mocap(mocap[0][i], mocap[1][i], mocap[2][i])
         out['stages']['estimator'] += cpu() - t
         t = cpu()
         steps = pipeline.run_streams(streams, FeatureExtractor(art.feature_set, art.feature_rate_hz), Estimator())
@@ -90,7 +97,9 @@ def _run_worker(bags: list[str], src: Path | None) -> dict:
     if src is not None:
         env['PYTHONPATH'] = os.pathsep.join([str(src)] + [p for p in env.get('PYTHONPATH', '').split(os.pathsep) if p])
     res = subprocess.run([sys.executable, __file__, '--worker', *bags], env=env, cwd=REPO, capture_output=True,
-                         text=True, check=True)
+                         text=True)
+    if res.returncode != 0:
+        sys.exit(f'bench_replay: the worker for {src or "the working tree"} failed:\n{res.stderr.strip()}')
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
