@@ -89,6 +89,51 @@ def twist_stats(tables) -> tuple[float, float, float, int]:
     return float(np.median(peaks_y)), float(np.median(peaks_m)), float(np.median(durs)), len(durs)
 
 
+def real_tables(folder: Path, rate_hz: float) -> list:
+    """The real flights of ``folder`` at ``rate_hz``, with the hover-relative columns."""
+    from hdi_detector.features.table import load_feature_csv
+    from hdi_detector.learning.train import at_rate
+    return [with_relative(t, rate_hz) for t in at_rate([load_feature_csv(p) for p in sorted(folder.glob('*.csv'))],
+                                                       rate_hz)]
+
+
+def evaluate_real(art, tables, n: int) -> list:
+    """``evaluate_flight`` of the artifact's model on each table, as the detector runs (state reset after a
+    gap > 0.1 s, n-step confirmation)."""
+    from hdi_detector.learning.evaluation import evaluate_flight
+    return [evaluate_flight(art.model, art.norm_mean, art.norm_std, art.feature_names, art.class_names, t,
+                            art.feature_rate_hz, n, max_gap_s=0.1) for t in tables]
+
+
+def print_real(evals) -> dict[str, float]:
+    """Per-flight and pooled table of the real-flight evaluations; returns the pooled figures."""
+    from hdi_detector.interactions import Interaction
+    from hdi_detector.learning.evaluation import pooled
+    print('| flight | minutes | per-step acc | twist vs not acc | twists | detected | false events | false / min |')
+    print('|---|---|---|---|---|---|---|---|')
+    tw_total = tw_hit = false_total = 0
+    minutes_total = 0.0
+    by_class: dict[str, int] = {}
+    for e in evals:
+        binary = float(np.mean((e.true == 2) == (e.pred == 2)))
+        tw = [ev for ev in e.events.true_events if ev.interaction == 2]
+        hit = sum(ev.detected for ev in tw)
+        minutes = e.events.duration_s / 60.0
+        nf = len(e.events.false_events)
+        for _, c in e.events.false_events:
+            by_class[Interaction(c).label] = by_class.get(Interaction(c).label, 0) + 1
+        tw_total, tw_hit, false_total, minutes_total = tw_total + len(tw), tw_hit + hit, false_total + nf, minutes_total + minutes
+        print(f'| {Path(e.source).name} | {minutes:.2f} | {e.accuracy:.4f} | {binary:.4f} | {len(tw)} | {hit} | {nf} | '
+              f'{nf / minutes:.2f} |')
+    acc, _, _, _ = pooled(evals)
+    binary = float(np.mean(np.concatenate([(e.true == 2) == (e.pred == 2) for e in evals])))
+    print(f'\n**Pooled: {acc:.4f} per step** (twist vs not {binary:.4f}); twists {tw_hit}/{tw_total}; '
+          f'{false_total} false events in {minutes_total:.2f} min = {false_total / minutes_total:.2f} per minute '
+          f'(by class: {", ".join(f"{k} {v}" for k, v in sorted(by_class.items())) or "none"}).')
+    return {'accuracy': acc, 'twist_vs_not': binary, 'twists': tw_total, 'twists_detected': tw_hit,
+            'false_events': false_total, 'minutes': minutes_total, 'false_per_min': false_total / minutes_total}
+
+
 def main(argv: list[str] | None = None) -> int:
     """Command line."""
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
@@ -104,33 +149,14 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
     from hdi_detector.artifact.pt import load_artifact
     from hdi_detector.features.table import load_feature_csv
-    from hdi_detector.learning.evaluation import evaluate_flight, pooled
     from hdi_detector.learning.train import at_rate
     art = load_artifact(args.model)
     rate = art.feature_rate_hz
     n = args.confirmation_steps or art.meta.confirmation_steps
-    real = [with_relative(t, rate) for t in at_rate([load_feature_csv(p) for p in sorted(args.real.glob('*.csv'))], rate)]
-    evals = [evaluate_flight(art.model, art.norm_mean, art.norm_std, art.feature_names, art.class_names, t, rate, n,
-                             max_gap_s=0.1) for t in real]
+    real = real_tables(args.real, rate)
+    evals = evaluate_real(art, real, n)
     print(f'# Sim-to-real: {art.model_id} ({art.feature_set}, n = {n}) on {len(real)} real flights\n')
-    print('| flight | minutes | per-step acc | twist vs not acc | twists | detected | false events | false / min |')
-    print('|---|---|---|---|---|---|---|---|')
-    tw_total = tw_hit = false_total = 0
-    minutes_total = 0.0
-    for e in evals:
-        binary = float(np.mean((e.true == 2) == (e.pred == 2)))
-        tw = [ev for ev in e.events.true_events if ev.interaction == 2]
-        hit = sum(ev.detected for ev in tw)
-        minutes = e.events.duration_s / 60.0
-        nf = len(e.events.false_events)
-        tw_total, tw_hit, false_total, minutes_total = tw_total + len(tw), tw_hit + hit, false_total + nf, minutes_total + minutes
-        print(f'| {Path(e.source).name} | {minutes:.2f} | {e.accuracy:.4f} | {binary:.4f} | {len(tw)} | {hit} | {nf} | '
-              f'{nf / minutes:.2f} |')
-    acc, _, _, _ = pooled(evals)
-    binary = float(np.mean(np.concatenate([(e.true == 2) == (e.pred == 2) for e in evals])))
-    print(f'\n**Pooled: {acc:.4f} per step** (twist vs not {binary:.4f}); twists {tw_hit}/{tw_total}; '
-          f'{false_total} false events in {minutes_total:.2f} min = {false_total / minutes_total:.2f} per minute. '
-          f'Targets: >= 0.93, 12/12, <= 1 per minute.')
+    print_real(evals)
     if args.sim_tables:
         sim = [with_relative(load_feature_csv(p), rate) for p in sorted(args.sim_tables.rglob('*.csv'))[:60]]
         sim = at_rate(sim, rate)
