@@ -331,6 +331,8 @@ def main(argv: list[str] | None = None) -> int:
         ap.add_argument(f'--{k.replace("_", "-")}', type=int, default=None, help=f'override the scale\'s {k}')
     ap.add_argument('--family-seed', type=int, default=16)
     ap.add_argument('--report', type=Path, default=None, help='only print the report of a results.json')
+    ap.add_argument('--ident-only', action='store_true',
+                    help='identify and tune every platform and compute Fig 8, no flights or models (minutes, not hours)')
     a = ap.parse_args(argv)
     if a.report is not None:
         print(report(json.loads(a.report.read_text())))
@@ -355,6 +357,14 @@ def main(argv: list[str] | None = None) -> int:
     fly = {p.name: flown(p, ident[p.name]) for p in [base, *targets]}
     log('identified:', {k: {q: round(v[q], 4) for q in ('k_eq', 't1_s', 'kp', 'kd', 'mass_kg')}
                         for k, v in ident.items()})
+    if a.ident_only:
+        results = {'scale': scale, 'family': FAMILY, 'identification': ident, 'platforms': {},
+                   'fig8': {p.name: fig8_nrms(fly[base.name], ident[base.name], fly[p.name], ident[p.name])
+                            for p in targets}, 'ident_only': True}
+        results['elapsed_s'] = time.perf_counter() - t0
+        (a.out / 'results.json').write_text(json.dumps(results, indent=1))
+        print(report(results))
+        return 0
     train = tables_of(cache, fly[base.name], 'train', 'mixed', 101, scale['train'], dur)
     val = tables_of(cache, fly[base.name], 'val', 'mixed', 202, scale['val'], dur)
     hover_t = float(np.median([hover_level(t) for t in train]))
@@ -410,11 +420,15 @@ def report(results: dict) -> str:
              f"{sc['epochs']} epochs; upper bound on {sc['upper_bound']} platform(s). Intervals: "
              + ('95 % t over seeds.' if sc['seeds'] > 1 else '95 % bootstrap over flights (one seed).'), '']
     ident = results['identification']
-    lines += ['| platform | mass kg | K_eq | T1 s | kp flown | kd flown |', '|---|---|---|---|---|---|']
-    lines += [f"| {k} | {v['mass_kg']:.3f} | {v['k_eq']:.4f} | {v['t1_s']:.4f} | {v['kp']:.2f} | {v['kd']:.2f} |"
+    if results.get('ident_only'):
+        lines = ['Identification and Fig 8 only (--ident-only): no flights, no models.', '']
+    lines += ['| platform | mass kg | K_eq (true) | T1 s (true) | kp flown | kd flown |', '|---|---|---|---|---|---|']
+    lines += [f"| {k} | {v['mass_kg']:.3f} | {v['k_eq']:.4f} ({v.get('true_k_eq', float('nan')):.4f}) | "
+              f"{v['t1_s']:.4f} ({v.get('true_t1_s', float('nan')):.4f}) | {v['kp']:.2f} | {v['kd']:.2f} |"
               for k, v in ident.items()]
-    lines += ['', '| platform | condition | normalisation | pull recall | false/min | release latency s | '
-              'step accuracy |', '|---|---|---|---|---|---|---|']
+    if results['platforms']:
+        lines += ['', '| platform | condition | normalisation | pull recall | false/min | release latency s | '
+                  'step accuracy |', '|---|---|---|---|---|---|---|']
     for name, pres in results['platforms'].items():
         for key, r in pres.items():
             cond, norm = key.split('/')
@@ -434,7 +448,9 @@ def report(results: dict) -> str:
     for name, f in results['fig8'].items():
         lines.append(f'| {name} | ' + ' | '.join(f"{f[k]['scale']:.3f} / {f[k]['nrms']:.3f}"
                                                  for k in ('none', 'eq23', 'force', 'best scalar')) + ' |')
-    lines += ['', verdict(results), f"\nElapsed {results['elapsed_s']:.0f} s."]
+    if results['platforms']:
+        lines += ['', verdict(results)]
+    lines.append(f"\nElapsed {results['elapsed_s']:.0f} s.")
     return '\n'.join(lines)
 
 
