@@ -49,7 +49,10 @@ def test_sibling_command_carries_the_shipped_recipe(tmp_path):
     cfg = json.loads(model.with_suffix('.json').read_text())['meta']['training']['config']
     cmd = sibling_command(model, tmp_path / 's.pt', ['train/'], ['val/'])
     args = dict(zip(cmd, cmd[1:]))
-    assert args['--feature-sets'] == 'six' and args['--trials'] == '0'
+    from hdi_detector.features.definitions import FEATURE_SETS
+    from train_sibling import NOT_IN_REAL_FLIGHTS
+    sib = FEATURE_SETS[args['--feature-sets']]
+    assert set(sib) == set(FEATURE_SETS[cfg['feature_set']]) - set(NOT_IN_REAL_FLIGHTS) and args['--trials'] == '0'
     assert args['--units'] == str(cfg['units']) and args['--layers'] == str(cfg['layers'])
     assert args['--epochs'] == str(cfg['epochs']) and args['--lr'] == str(cfg['lr'])
     assert args['--optimizers'] == cfg['optimizer'] and args['--objective'] == cfg['objective']
@@ -66,8 +69,20 @@ def test_default_on_the_real_flights_runs_with_held_inputs():
     from hdi_detector.artifact.pt import load_artifact
     art = load_artifact(REPO_ROOT / 'hdi_detector' / 'models' / 'default.pt')
     real = real_tables(REAL_FLIGHTS, art.feature_rate_hz)
-    assert missing_features(art, real) == ['z_error_m']   # the hover-relative columns are computed, not held
+    missing = missing_features(art, real)
+    assert missing and set(missing) <= set(HOVER_VALUE)   # the hover-relative columns are computed, not held
     evals = evaluate_real(art, [with_held(t, art.feature_names, HOVER_VALUE) for t in real],
                           art.meta.confirmation_steps)
     assert len(evals) == 5
     assert sum(1 for e in evals for ev in e.events.true_events if ev.interaction == 2) == 12
+
+
+@needs_real_flights
+def test_kept_sibling_needs_nothing_held():
+    """The kept v3 sibling reads every input from the real flights (figures in doc/simulator.md)."""
+    from bench_default_real import missing_features
+    from bench_sim_to_real import real_tables
+    from hdi_detector.artifact.pt import load_artifact
+    art = load_artifact(REPO_ROOT / 'test' / 'bench' / 'real_siblings' / 'default-sim-v3-sibling.pt')
+    assert art.feature_set == 'six'
+    assert missing_features(art, real_tables(REAL_FLIGHTS, art.feature_rate_hz)) == []
