@@ -25,10 +25,12 @@ def pulls_recording():
 
 @needs_real_handover
 def test_real_imu_frames_are_body_flu(pulls_recording):
-    """The inferred columns hold: gyro rates follow the motion capture's roll and pitch rates with gain 1."""
+    """The inferred columns hold: gyro rates follow the motion capture's roll and pitch rates with gain 1, and
+    the estimated world acceleration follows the motion capture position's second derivative."""
     r = pulls_recording
     assert all(r.rate_corr[:2] > 0.95), r.rate_corr
     assert all(abs(g - 1.0) < 0.06 for g in r.rate_gain[:3]), r.rate_gain
+    assert all(r.accel_corr > 0.7), r.accel_corr   # the motion capture's world: right-handed, z up (ENU-like)
     assert 0.005 <= r.lag_s <= 0.015   # the motion capture arrives about 10 ms after the IMU sample
     assert len(r.segments.pulls) == 3
 

@@ -146,6 +146,18 @@ def rate_alignment(s: Streams, window: tuple[float, float],
     return best / 1000.0, corr(best), gain
 
 
+def accel_alignment(s: Streams, est, window: tuple[float, float], lag_s: float) -> np.ndarray:
+    """Per-axis correlation of the estimator's world acceleration (gravity removed) with the motion capture
+    position's second derivative (both smoothed to about 5 Hz), over ``window``: positive on x, y and z is
+    what says the motion capture's world is right-handed z-up like the estimator's ENU."""
+    m = (est.stamp_s >= window[0]) & (est.stamp_s < window[1])
+    t = est.stamp_s[m]
+    pos = np.stack([np.interp(t, s.fix_arrival_s - lag_s, s.fix_position_m[:, i]) for i in range(3)], axis=1)
+    acc_mocap = np.gradient(np.gradient(_smooth(pos, 80), t, axis=0), t, axis=0)[200:-200]
+    acc_est = _smooth(est.accel_world_mps2[m], 80)[200:-200]
+    return np.array([np.corrcoef(acc_est[:, i], acc_mocap[:, i])[0, 1] for i in range(3)])
+
+
 @dataclass
 class Run:
     """Estimator outputs and the fixes they are compared with (capture stamps)."""
@@ -212,6 +224,7 @@ class Result:
     lag_s: float
     rate_corr: np.ndarray
     rate_gain: np.ndarray
+    accel_corr: np.ndarray                # world acceleration against the mocap's, x / y / z
     gyro_only_rad: tuple[float, float]    # roll, pitch RMS of the gyro alone against the motion capture
     facts: dict[str, str]
     alignment_rad: tuple[float, float]
@@ -266,7 +279,8 @@ def evaluate(path: Path, lag_s: float | None = None, dropout_s: float = 0.5) -> 
     yaw_ref = np.interp(imu_only.stamp_s, s.fix_arrival_s - lag, np.unwrap(s.fix_euler_rad[:, 2]))
     m = (imu_only.stamp_s >= a) & (imu_only.stamp_s < b)
     drift = np.polyfit(imu_only.stamp_s[m], yaw_imu[m] - yaw_ref[m], 1)[0]
-    return Result(path.name.split('.')[0], seg, lag, corr, gain, gyro_only(s, seg, lag), data_facts(s, seg), align,
+    return Result(path.name.split('.')[0], seg, lag, corr, gain, accel_alignment(s, run.est, seg.airborne, lag),
+                  gyro_only(s, seg, lag), data_facts(s, seg), align,
                   table, dropout, count, math.degrees(drift), run.counters)
 
 
@@ -337,6 +351,8 @@ def print_result(r: Result, dropout_s: float) -> None:
           f'roll {math.degrees(r.gyro_only_rad[0]):.2f}, pitch {math.degrees(r.gyro_only_rad[1]):.2f} deg RMS; '
           f'motion-capture latency '
           f'behind the IMU {1000 * r.lag_s:.0f} ms (used as the fixes\' capture stamps)')
+    print('- world frame: estimated world acceleration against the motion capture\'s second derivative, correlation '
+          + ' / '.join(f'{v:.2f}' for v in r.accel_corr) + ' on x / y / z (positive: right-handed, z up)')
     print(f'- rigid-body alignment (estimate minus motion capture on the ground): roll '
           f'{math.degrees(r.alignment_rad[0]):+.3f} deg, pitch {math.degrees(r.alignment_rad[1]):+.3f} deg '
           '(removed from roll and pitch below; tilt is raw)')
