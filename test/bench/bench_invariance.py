@@ -449,8 +449,31 @@ def report(results: dict) -> str:
         lines.append(f'| {name} | ' + ' | '.join(f"{f[k]['scale']:.3f} / {f[k]['nrms']:.3f}"
                                                  for k in ('none', 'eq23', 'force', 'best scalar')) + ' |')
     if results['platforms']:
-        lines += ['', verdict(results)]
+        lines += ['', pooled_table(results), '', verdict(results)]
     lines.append(f"\nElapsed {results['elapsed_s']:.0f} s.")
+    return '\n'.join(lines)
+
+
+def pooled_table(results: dict) -> str:
+    """Per condition and normalisation, pooled over the unseen platforms: pulls found (sum), per-step accuracy
+    (mean over platforms, worst), false events per minute and release latency (means over platforms)."""
+    plat = results['platforms']
+    base = next(iter(plat))
+    lines = ['| condition | normalisation | pulls found | per-step accuracy mean (worst platform) | false events/min '
+             '| release latency s |', '|---|---|---|---|---|---|']
+    for cond in ('calm', 'gusty'):
+        for norm in (*NORMS, 'own model'):
+            cells = [p[f'{cond}/{norm}'] for name, p in plat.items() if name != base and f'{cond}/{norm}' in p]
+            if not cells:
+                continue
+            found = sum(round(c['seeds'][0]['pull_recall'] * c['seeds'][0]['pull_events']) for c in cells)
+            events = sum(c['seeds'][0]['pull_events'] for c in cells)
+            acc = [c['mean_ci']['step_accuracy'][0] for c in cells]
+            fpm = float(np.mean([c['mean_ci']['false_per_min'][0] for c in cells]))
+            lat = [c['mean_ci']['release_latency_s'][0] for c in cells]
+            lat_s = f'{np.nanmean(lat):.2f}' if np.isfinite(lat).any() else '-'
+            lines.append(f'| {cond} | {norm} ({len(cells)} platforms) | {found}/{events} | {np.mean(acc):.3f} '
+                         f'({min(acc):.3f}) | {fpm:.2f} | {lat_s} |')
     return '\n'.join(lines)
 
 
