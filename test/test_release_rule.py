@@ -51,6 +51,36 @@ def test_pull_gate_needs_a_sustained_force_and_confirms_once():
     assert not any(c for c, _ in res)
 
 
+def test_wind_state_raises_the_bar_for_a_pull_in_gusts():
+    """A 1.2 m/s^2 pull held 1 s passes in calm air; after 10 s of gusts with an RMS of 0.5 m/s^2 the bar is
+    3.5 x 0.5 = 1.75 m/s^2, so the same pull is withheld while a 2.5 m/s^2 one passes. The pull itself does
+    not raise the bar (the state is lagged by 1 s), and reset() keeps the state (the wind is the same)."""
+    params = GateParams(warmup_s=0.0, sustain_s=0.2, min_pull_mps2=0.7, wind_k=3.5, wind_tau_s=10.0, wind_lag_s=1.0)
+    rng = np.random.default_rng(4)
+
+    def fly(gust_rms, pull_mps2):
+        gate = ConfirmationGate('pull_gate', NAMES, 100.0, params)
+        force = list(gust_rms * np.sqrt(2.0) * np.sin(np.arange(1500) * 0.37 + rng.uniform(0, 6)))
+        force += [pull_mps2] * 100
+        cls = [0] * 1500 + [PULL] * 100
+        res = _run(gate, force, cls, [c == PULL for c in cls])
+        return gate, [k for k, (c, _) in enumerate(res) if c]
+
+    gate, passed = fly(0.0, 1.2)
+    assert gate.pull_bar() == pytest.approx(0.7) and passed[0] == 1519
+    gate, passed = fly(0.5, 1.2)
+    assert gate.wind_rms() == pytest.approx(0.5, rel=0.05) and gate.pull_bar() == pytest.approx(1.75, rel=0.05)
+    assert passed == []
+    gate, passed = fly(0.5, 2.5)
+    assert passed[0] == 1519
+    gate.reset()
+    assert gate.pull_bar() == pytest.approx(1.75, rel=0.05)
+    # Without wind_k the bar is the calm one whatever the wind.
+    calm = ConfirmationGate('pull_gate', NAMES, 100.0, GateParams(wind_k=0.0))
+    _run(calm, [1.0, -1.0] * 500, [0] * 1000, [False] * 1000)
+    assert calm.pull_bar() == pytest.approx(GateParams().min_pull_mps2)
+
+
 def test_gate_rules_need_their_channel():
     with pytest.raises(ValueError, match='pull_accel_mps2'):
         ConfirmationGate('pull_gate', ('z_error_m',), 100.0)

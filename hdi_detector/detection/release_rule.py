@@ -10,7 +10,17 @@ in :class:`~hdi_detector.detection.streaming.StreamingDetector` and withholds a 
   ``pull_gate`` needs the estimated external downward specific force ``pull_accel_mps2``
   (``hdi_detector.features.trim``) to stay at or above ``min_pull_mps2`` over the last ``sustain_s``;
   ``z_gate`` (for models without that feature) needs the height error ``z_error_m`` at or above
-  ``min_z_error_m`` over the last ``sustain_s``.
+  ``min_z_error_m`` over the last ``sustain_s``;
+- for a pull in gusty wind, until the force stands out of the wind (``pull_gate``, ``wind_k`` > 0): gusts
+  push the vehicle up and down with a random force whose size is a property of the wind (MIL-HDBK-1797
+  turbulence: sigma_w = 0.1 W20, about 0.3 to 0.6 m/s^2 on the carrying vehicle at 1.5 to 2x the Dryden
+  sigmas and 2 to 3.5 m/s), and at those levels 2 to 3 sigma excursions reach a gentle pull's 0.7 to
+  1.5 m/s^2 for a few hundred ms. The gate keeps a wind state, the RMS of ``pull_accel_mps2`` over the
+  past (an exponential mean of its square with time constant ``wind_tau_s``, fed with a ``wind_lag_s``
+  delay so the pull being judged does not raise its own bar), and asks the sustained force to reach
+  ``max(min_pull_mps2, wind_k * rms)``. In calm air (RMS about 0.1 m/s^2) that is ``min_pull_mps2``; in
+  strong gusts a pull has to be proportionally firmer, so a gentle pull in a 2x gust may be withheld:
+  the trade the product makes is never to drop the cup.
 
 A pull the network confirmed is confirmed by the gate at the first step of the same run where the
 physics holds (``newly_confirmed`` is set there, once); a run that ends first is never confirmed.
@@ -20,6 +30,7 @@ the same object.
 """
 from __future__ import annotations
 
+import math
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -36,15 +47,20 @@ feature, else ``warmup``)."""
 class GateParams:
     """Thresholds of the release rule. min_pull_mps2 and sustain_s were chosen on the tuning set
     (``test/bench/tune_release_rule.py``, ``sets/windy_tuning.json``, the 1x32 candidate of doc/detection.md):
-    0.7 m/s^2 over 0.2 s; 0.2 to 0.5 m/s^2 left 9 cups of 60 dropped, 0.7 left 3."""
+    0.7 m/s^2 over 0.2 s; 0.2 to 0.5 m/s^2 left 9 cups of 60 dropped, 0.7 left 3. ``wind_k`` (0: no wind
+    state), ``wind_tau_s`` and ``wind_lag_s``: the wind state's bar (module docstring)."""
 
     warmup_s: float = 0.5
     sustain_s: float = 0.2
     min_pull_mps2: float = 0.7
     min_z_error_m: float = 0.02
+    wind_k: float = 0.0
+    wind_tau_s: float = 10.0
+    wind_lag_s: float = 1.0
 
     def __post_init__(self) -> None:
-        for name in ('warmup_s', 'sustain_s', 'min_pull_mps2', 'min_z_error_m'):
+        for name in ('warmup_s', 'sustain_s', 'min_pull_mps2', 'min_z_error_m', 'wind_k', 'wind_tau_s',
+                     'wind_lag_s'):
             v = getattr(self, name)
             if not (v == v and v >= 0.0):
                 raise ValueError(f'{name} must be >= 0, got {v}')
@@ -71,23 +87,59 @@ class ConfirmationGate:
             self._threshold = self.params.min_pull_mps2 if rule == 'pull_gate' else self.params.min_z_error_m
         self._window = max(1, int(round(self.params.sustain_s * float(rate_hz))))
         self._recent: deque[float] = deque(maxlen=self._window)
+        self._wind = self._channel is not None and rule == 'pull_gate' and self.params.wind_k > 0.0
+        self._lag_steps = max(1, int(round(self.params.wind_lag_s * float(rate_hz))))
+        self._tau_steps = max(1.0, self.params.wind_tau_s * float(rate_hz))
+        # The wind state outlives reset(): a gap or a restart of the detector does not change the wind, and
+        # forgetting it would lower the bar for the seconds it takes to learn it again.
+        self._lagged: deque[float] = deque()
+        self._lagged_sum = 0.0   # sum of the squares waiting in _lagged
+        self._ms = 0.0           # the wind state: mean square of the channel, lagged
+        self._ms_n = 0           # samples in it (a plain running mean until tau's worth)
         self.withheld: dict[str, int] = {'warmup': 0, 'physics': 0}
         self.reset()
 
     def reset(self) -> None:
-        """A new stream or a reset of the detector: warm-up starts again, the physics history is empty."""
+        """A new stream or a reset of the detector: warm-up starts again, the physics history is empty (the
+        wind state is kept)."""
         self._start_s: float | None = None
         self._recent.clear()
         self._run_class: int | None = None
         self._run_start_s = 0.0
         self._run_confirmed = False
 
+    def wind_rms(self) -> float:
+        """The wind state: RMS of ``pull_accel_mps2`` before the last ``wind_lag_s`` (0 without one);
+        from the start of a stream until ``wind_lag_s`` has passed, the RMS of what there is."""
+        if self._ms_n > 0:
+            return math.sqrt(self._ms)
+        return math.sqrt(self._lagged_sum / len(self._lagged)) if self._lagged else 0.0
+
+    def pull_bar(self) -> float:
+        """What the sustained force must reach now for a pull to be let out [m/s^2]."""
+        if not self._wind:
+            return self._threshold
+        return max(self._threshold, self.params.wind_k * self.wind_rms())
+
+    def _track_wind(self, x: float) -> None:
+        sq = x * x
+        self._lagged.append(sq)
+        self._lagged_sum += sq
+        if len(self._lagged) > self._lag_steps:
+            old = self._lagged.popleft()
+            self._lagged_sum -= old
+            self._ms_n += 1
+            self._ms += (old - self._ms) / min(float(self._ms_n), self._tau_steps)
+
     def update(self, stamp_s: float, values: Sequence[float], interaction: int, confirmed: bool) -> tuple[bool, bool]:
         """One step after the confirmation filter: (confirmed, newly_confirmed) as the gate lets them out."""
         if self._start_s is None:
             self._start_s = stamp_s
         if self._channel is not None:
-            self._recent.append(float(values[self._channel]))
+            x = float(values[self._channel])
+            self._recent.append(x)
+            if self._wind:
+                self._track_wind(x)
         if interaction != self._run_class:  # a new run of one class (the filter's run, followed step by step)
             self._run_class = interaction
             self._run_start_s = stamp_s
@@ -100,7 +152,7 @@ class ConfirmationGate:
             self.withheld['warmup'] += 1
             return False, False
         if interaction == int(Interaction.PULL) and self._channel is not None and not self._run_confirmed:
-            ok = len(self._recent) == self._window and min(self._recent) >= self._threshold
+            ok = len(self._recent) == self._window and min(self._recent) >= self.pull_bar()
             if not ok:
                 self.withheld['physics'] += 1
                 return False, False

@@ -41,11 +41,12 @@ def _u(rng: np.random.Generator, lo: float, hi: float, nd: int = 3) -> float:
     return round(float(rng.uniform(lo, hi)), nd)
 
 
-def draw_flight(seed: int, index: int) -> dict:
-    """The recipe of flight ``index`` (a JSON-able dict), drawn from ``default_rng([seed, index])``."""
+def draw_flight(seed: int, index: int, gust_levels: tuple[float, ...] = GUST_LEVELS) -> dict:
+    """The recipe of flight ``index`` (a JSON-able dict), drawn from ``default_rng([seed, index])``;
+    ``gust_levels`` other than GUST_LEVELS (a hard-negative set: strong gusts only) also makes it windy."""
     rng = np.random.default_rng([seed, index])
     duration = _u(rng, 25.0, 45.0, 1)
-    calm = rng.random() < 0.2
+    calm = rng.random() < 0.2 and tuple(gust_levels) == GUST_LEVELS
     if calm:
         mean, gust = [0.0, 0.0, 0.0], 0.0
     else:
@@ -54,7 +55,7 @@ def draw_flight(seed: int, index: int) -> dict:
         horiz = math.sqrt(max(speed * speed - vertical * vertical, 0.0))
         ang = float(rng.uniform(0.0, 2.0 * math.pi))
         mean = [round(horiz * math.cos(ang), 3), round(horiz * math.sin(ang), 3), vertical]
-        gust = float(GUST_LEVELS[int(rng.integers(len(GUST_LEVELS)))])
+        gust = float(gust_levels[int(rng.integers(len(gust_levels)))])
     plat = {'mass_scale': _u(rng, 0.95, 1.05), 'payload_mass_kg': _u(rng, 0.1, 0.3),
             'drag_scale': _u(rng, 0.9, 1.1), 'motor_time_constant_scale': _u(rng, 0.9, 1.1)}
     hover = [_u(rng, -0.5, 0.5), _u(rng, -0.5, 0.5), _u(rng, 0.8, 1.5)]
@@ -107,10 +108,11 @@ def draw_flight(seed: int, index: int) -> dict:
                                                                                 e['type'] != 'pull']}}
 
 
-def draw_set(seed: int, n: int) -> dict:
+def draw_set(seed: int, n: int, gust_levels: tuple[float, ...] = GUST_LEVELS) -> dict:
     """The manifest of a set: its seed, this module's description, every flight's recipe."""
-    return {'kind': 'hdi_detector windy carrying set', 'seed': seed, 'flights': [draw_flight(seed, i) for i in range(n)],
-            'drawn_by': 'test/bench/windy_sets.py draw', 'gust_levels': list(GUST_LEVELS)}
+    return {'kind': 'hdi_detector windy carrying set', 'seed': seed,
+            'flights': [draw_flight(seed, i, gust_levels) for i in range(n)],
+            'drawn_by': 'test/bench/windy_sets.py draw', 'gust_levels': list(gust_levels)}
 
 
 def build(recipe: dict):
@@ -182,6 +184,9 @@ def main(argv: list[str] | None = None) -> int:
     d.add_argument('--seed', type=int, required=True)
     d.add_argument('-n', type=int, default=120)
     d.add_argument('--out', type=Path, required=True)
+    d.add_argument('--gust-levels', default='',
+                   help='comma list of gust factors to draw from (default: all five levels, a fifth calm); e.g. '
+                        '1.5,2 for a strong-gust hard-negative set, where every flight is windy')
     s = sub.add_parser('simulate')
     s.add_argument('manifest', type=Path)
     s.add_argument('--out', type=Path, required=True)
@@ -192,7 +197,8 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.cmd == 'draw':
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(draw_set(args.seed, args.n), indent=1) + '\n')
+        levels = tuple(float(v) for v in args.gust_levels.split(',')) if args.gust_levels else GUST_LEVELS
+        args.out.write_text(json.dumps(draw_set(args.seed, args.n, levels), indent=1) + '\n')
         print(f'{args.out}: {args.n} flights, seed {args.seed}')
         return 0
     bags = simulate(json.loads(args.manifest.read_text()), args.out, args.workers, args.batch, limit=args.limit)
