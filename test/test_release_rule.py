@@ -38,7 +38,8 @@ def test_warmup_withholds_every_class_after_start_and_reset():
 
 
 def test_pull_gate_needs_a_sustained_force_and_confirms_once():
-    gate = ConfirmationGate('pull_gate', NAMES, 100.0, GateParams(warmup_s=0.0, sustain_s=0.1, min_pull_mps2=0.35))
+    gate = ConfirmationGate('pull_gate', NAMES, 100.0, GateParams(warmup_s=0.0, sustain_s=0.1, min_pull_mps2=0.35,
+                                                                 wind_k=0.0))
     force = [0.0] * 100 + [0.5] * 100
     res = _run(gate, force, [PULL] * 200, [k >= 50 for k in range(200)])
     first = [k for k, (c, _) in enumerate(res) if c][0]
@@ -55,7 +56,8 @@ def test_wind_state_raises_the_bar_for_a_pull_in_gusts():
     """A 1.2 m/s^2 pull held 1 s passes in calm air; after 10 s of gusts with an RMS of 0.5 m/s^2 the bar is
     3.5 x 0.5 = 1.75 m/s^2, so the same pull is withheld while a 2.5 m/s^2 one passes. The pull itself does
     not raise the bar (the state is lagged by 1 s), and reset() keeps the state (the wind is the same)."""
-    params = GateParams(warmup_s=0.0, sustain_s=0.2, min_pull_mps2=0.7, wind_k=3.5, wind_tau_s=10.0, wind_lag_s=1.0)
+    params = GateParams(warmup_s=0.0, sustain_s=0.2, min_pull_mps2=0.7, wind_k=3.5, wind_tau_s=10.0,
+                        wind_attack_s=10.0, wind_lag_s=1.0, wind_min_s=0.0)
     rng = np.random.default_rng(4)
 
     def fly(gust_rms, pull_mps2):
@@ -79,6 +81,34 @@ def test_wind_state_raises_the_bar_for_a_pull_in_gusts():
     calm = ConfirmationGate('pull_gate', NAMES, 100.0, GateParams(wind_k=0.0))
     _run(calm, [1.0, -1.0] * 500, [0] * 1000, [False] * 1000)
     assert calm.pull_bar() == pytest.approx(GateParams().min_pull_mps2)
+
+
+def test_wind_state_rises_fast_ignores_touches_and_needs_history():
+    """The shipped defaults: no pull in the first wind_lag_s + wind_min_s (the wind is not known yet); a
+    gust picking up raises the bar within seconds (attack 2 s), a lull lowers it slowly (10 s); a twist's
+    or a push's steps do not count as wind."""
+    p = GateParams()
+    assert p.wind_k > 0 and p.wind_min_s > 0
+    gate = ConfirmationGate('pull_gate', NAMES, 100.0, p)
+    res = _run(gate, [2.0] * 250, [PULL] * 250, [True] * 250)
+    assert not any(c for c, _ in res)  # a 2 m/s^2 "pull" from the first step: never let out at start-up
+    gate = ConfirmationGate('pull_gate', NAMES, 100.0, p)
+    _run(gate, [0.05, -0.05] * 1000, [0] * 2000, [False] * 2000)           # 20 s calm
+    assert gate.pull_bar() == pytest.approx(p.min_pull_mps2)
+    _run(gate, [0.5, -0.5] * 300, [0] * 600, [False] * 600)               # 6 s of 0.5 m/s^2 gusts
+    assert gate.wind_rms() > 0.45
+    _run(gate, [0.05, -0.05] * 150, [0] * 300, [False] * 300)             # 3 s lull: the bar stays up
+    assert gate.wind_rms() > 0.35
+    # A twist shaking the force estimate after a long calm does not raise the bar.
+    gate = ConfirmationGate('pull_gate', NAMES, 100.0, p)
+    _run(gate, [0.05, -0.05] * 1000, [0] * 2000, [False] * 2000)
+    twist = int(Interaction.TWIST)
+    _run(gate, [1.0, -1.0] * 50 + [0.05, -0.05] * 100, [twist] * 100 + [0] * 200, [False] * 300)
+    assert gate.pull_bar() == pytest.approx(p.min_pull_mps2)
+    # The same shaking called wind (no touch) does.
+    gate = ConfirmationGate('pull_gate', NAMES, 100.0, p)
+    _run(gate, [0.05, -0.05] * 1000 + [1.0, -1.0] * 50 + [0.05, -0.05] * 100, [0] * 2300, [False] * 2300)
+    assert gate.pull_bar() > p.min_pull_mps2 + 0.3
 
 
 def test_gate_rules_need_their_channel():

@@ -16,9 +16,13 @@ in :class:`~hdi_detector.detection.streaming.StreamingDetector` and withholds a 
   turbulence: sigma_w = 0.1 W20, about 0.3 to 0.6 m/s^2 on the carrying vehicle at 1.5 to 2x the Dryden
   sigmas and 2 to 3.5 m/s), and at those levels 2 to 3 sigma excursions reach a gentle pull's 0.7 to
   1.5 m/s^2 for a few hundred ms. The gate keeps a wind state, the RMS of ``pull_accel_mps2`` over the
-  past (an exponential mean of its square with time constant ``wind_tau_s``, fed with a ``wind_lag_s``
-  delay so the pull being judged does not raise its own bar), and asks the sustained force to reach
-  ``max(min_pull_mps2, wind_k * rms)``. In calm air (RMS about 0.1 m/s^2) that is ``min_pull_mps2``; in
+  past (an exponential mean of its square that rises with time constant ``wind_attack_s`` and falls with
+  ``wind_tau_s``, so a gust picking up raises the bar within seconds and a lull lowers it slowly; fed
+  with a ``wind_lag_s`` delay so the pull being judged does not raise its own bar), and asks the
+  sustained force to reach ``max(min_pull_mps2, wind_k * rms)``. Until the state has seen ``wind_min_s``
+  of the stream no pull is let out: the wind is not known yet (start-up). Steps near a twist or a push
+  (from ``wind_lag_s`` before a step the network calls one to ``wind_event_s`` after it) stay out of the
+  state: a person's touch is not wind, and a tap before the pull would otherwise raise its bar. In calm air (RMS about 0.1 m/s^2) that is ``min_pull_mps2``; in
   strong gusts a pull has to be proportionally firmer, so a gentle pull in a 2x gust may be withheld:
   the trade the product makes is never to drop the cup.
 
@@ -45,22 +49,27 @@ feature, else ``warmup``)."""
 
 @dataclass(frozen=True)
 class GateParams:
-    """Thresholds of the release rule. min_pull_mps2 and sustain_s were chosen on the tuning set
-    (``test/bench/tune_release_rule.py``, ``sets/windy_tuning.json``, the 1x32 candidate of doc/detection.md):
-    0.7 m/s^2 over 0.2 s; 0.2 to 0.5 m/s^2 left 9 cups of 60 dropped, 0.7 left 3. ``wind_k`` (0: no wind
-    state), ``wind_tau_s`` and ``wind_lag_s``: the wind state's bar (module docstring)."""
+    """Thresholds of the release rule, chosen on the tuning sets only (``test/bench/tune_release_rule.py``
+    over ``sets/windy_tuning.json``, ``sets/windy_hard_tuning.json`` and the shipped DDS scenarios flown
+    offline with seeds 0 to 5; the network ``default-sim-v4``; doc/detection.md): a pull needs 0.4 m/s^2
+    held 0.15 s in calm air, and 4 times the wind state's RMS in gusts (rising in 2 s, falling in 10 s,
+    1 s behind, known after 2 s of flight). Without the wind state (``wind_k`` 0) 0.4 to 0.7 m/s^2 dropped
+    27 cups of 80 in the strong-gust set; k 3.5 dropped 3 of 164 flights, k 4 none."""
 
     warmup_s: float = 0.5
-    sustain_s: float = 0.2
-    min_pull_mps2: float = 0.7
+    sustain_s: float = 0.15
+    min_pull_mps2: float = 0.4
     min_z_error_m: float = 0.02
-    wind_k: float = 0.0
+    wind_k: float = 4.0
     wind_tau_s: float = 10.0
+    wind_attack_s: float = 2.0
     wind_lag_s: float = 1.0
+    wind_min_s: float = 2.0
+    wind_event_s: float = 0.3
 
     def __post_init__(self) -> None:
         for name in ('warmup_s', 'sustain_s', 'min_pull_mps2', 'min_z_error_m', 'wind_k', 'wind_tau_s',
-                     'wind_lag_s'):
+                     'wind_attack_s', 'wind_lag_s', 'wind_min_s', 'wind_event_s'):
             v = getattr(self, name)
             if not (v == v and v >= 0.0):
                 raise ValueError(f'{name} must be >= 0, got {v}')
@@ -90,12 +99,18 @@ class ConfirmationGate:
         self._wind = self._channel is not None and rule == 'pull_gate' and self.params.wind_k > 0.0
         self._lag_steps = max(1, int(round(self.params.wind_lag_s * float(rate_hz))))
         self._tau_steps = max(1.0, self.params.wind_tau_s * float(rate_hz))
+        self._attack_steps = max(1.0, self.params.wind_attack_s * float(rate_hz))
+        self._min_steps = int(round(self.params.wind_min_s * float(rate_hz)))
+        self._event_steps = int(round(self.params.wind_event_s * float(rate_hz)))
+        self._touch = (int(Interaction.TWIST), int(Interaction.PUSH))
         # The wind state outlives reset(): a gap or a restart of the detector does not change the wind, and
         # forgetting it would lower the bar for the seconds it takes to learn it again.
         self._lagged: deque[float] = deque()
         self._lagged_sum = 0.0   # sum of the squares waiting in _lagged
         self._ms = 0.0           # the wind state: mean square of the channel, lagged
         self._ms_n = 0           # samples in it (a plain running mean until tau's worth)
+        self._k = 0              # steps fed to the state
+        self._last_touch = -10**9  # the last step the network called a twist or a push
         self.withheld: dict[str, int] = {'warmup': 0, 'physics': 0}
         self.reset()
 
@@ -121,15 +136,22 @@ class ConfirmationGate:
             return self._threshold
         return max(self._threshold, self.params.wind_k * self.wind_rms())
 
-    def _track_wind(self, x: float) -> None:
+    def _track_wind(self, x: float, interaction: int) -> None:
         sq = x * x
+        k = self._k
+        self._k = k + 1
+        if interaction in self._touch:
+            self._last_touch = k
         self._lagged.append(sq)
         self._lagged_sum += sq
         if len(self._lagged) > self._lag_steps:
             old = self._lagged.popleft()
             self._lagged_sum -= old
+            if self._last_touch >= k - self._lag_steps - self._event_steps:
+                return  # a touch from this sample's time - wind_event_s until now: not wind
             self._ms_n += 1
-            self._ms += (old - self._ms) / min(float(self._ms_n), self._tau_steps)
+            tau = self._attack_steps if old > self._ms else self._tau_steps
+            self._ms += (old - self._ms) / min(float(self._ms_n), tau)
 
     def update(self, stamp_s: float, values: Sequence[float], interaction: int, confirmed: bool) -> tuple[bool, bool]:
         """One step after the confirmation filter: (confirmed, newly_confirmed) as the gate lets them out."""
@@ -139,7 +161,7 @@ class ConfirmationGate:
             x = float(values[self._channel])
             self._recent.append(x)
             if self._wind:
-                self._track_wind(x)
+                self._track_wind(x, interaction)
         if interaction != self._run_class:  # a new run of one class (the filter's run, followed step by step)
             self._run_class = interaction
             self._run_start_s = stamp_s
@@ -152,7 +174,8 @@ class ConfirmationGate:
             self.withheld['warmup'] += 1
             return False, False
         if interaction == int(Interaction.PULL) and self._channel is not None and not self._run_confirmed:
-            ok = len(self._recent) == self._window and min(self._recent) >= self.pull_bar()
+            ok = (len(self._recent) == self._window and min(self._recent) >= self.pull_bar()
+                  and (not self._wind or self._ms_n >= self._min_steps))
             if not ok:
                 self.withheld['physics'] += 1
                 return False, False

@@ -176,7 +176,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('sets', nargs='+', type=Path, help='folders written by windy_sets.py simulate')
     ap.add_argument('--model', default='', help='model artifact (default: the shipped one)')
     ap.add_argument('--rules', default='none,warmup,z_gate,pull_gate',
-                    help='comma list of release rules to compare (hdi_detector.detection.release_rule.RULES)')
+                    help='comma list of release rules to compare (hdi_detector.detection.release_rule.RULES), each '
+                         'with the default GateParams or other ones after a colon: '
+                         'pull_gate:min_pull_mps2=0.7+sustain_s=0.2+wind_k=0 (the rule before the wind state)')
     ap.add_argument('--confirmation-steps', type=int, default=0)
     ap.add_argument('--cache', type=Path, default=None, help='feature-table cache folder')
     ap.add_argument('--budget-s', type=float, default=0.5, help='in-time budget for the outcome column')
@@ -212,11 +214,16 @@ def main(argv: list[str] | None = None) -> int:
         plain = [batch_results(art, table, n) for _, _, table, _ in tables]
     else:
         plain = [run_rule(art, table, vel, 'none', n, args.budget_s)[3] for _, _, table, vel in tables]
-    for rule in rules:
+    import dataclasses
+    from hdi_detector.detection.release_rule import GateParams
+    for rule_spec in rules:
+        rule, _, spec = rule_spec.partition(':')
+        gp = dataclasses.replace(GateParams(), **{k: float(v) for k, v in (kv.split('=') for kv in spec.split('+'))}) \
+            if spec else None
         t1 = time.perf_counter()
         rows = []
         for (bag, rec, table, vel), res0 in zip(tables, plain):
-            res = res0 if rule == 'none' else gated(res0, table, art, rule)
+            res = res0 if rule == 'none' else gated(res0, table, art, rule, gp)
             out, false_all, false_startup = judge(res, table, vel, n, args.budget_s)
             speed = float(np.linalg.norm(rec['wind_mean_mps']))
             wbin = next(lab for lo, hi, lab in WIND_BINS if lo <= speed < hi)
@@ -228,7 +235,7 @@ def main(argv: list[str] | None = None) -> int:
                 groups.append('off-vertical pulls')
             if rec['tags']['pre_events']:
                 groups.append('twist/push/tap before')
-            row = {'bag': bag.name, 'rule': rule, 'groups': groups, 'minutes': table.duration_s / 60.0,
+            row = {'bag': bag.name, 'rule': rule_spec, 'groups': groups, 'minutes': table.duration_s / 60.0,
                    'false': len(false_all), 'false_startup': false_startup, 'false_s': false_all,
                    'pull': bool(out.pulls), 'outcome': out.outcome, 'release_s': out.release_s,
                    'latency_s': out.latency_s, 'gust_level': rec['gust_level'], 'wind_mps': speed}
@@ -236,12 +243,13 @@ def main(argv: list[str] | None = None) -> int:
             if args.verbose and (out.outcome in ('premature', 'late') or out.pull_missed):
                 print(f'  {rule}: {bag.name} ({gl}, {speed:.1f} m/s): {out.describe()}; pulls {out.pulls}; '
                       f'false pulls at {[round(x, 2) for x in false_all]}')
-        all_rows[rule] = rows
+        all_rows[rule_spec] = rows
         order = ['all', 'calm', 'windy'] + [f'gusts {g:g}x' for g in (0.0, 0.5, 1.0, 1.5, 2.0)] + \
             [f'mean wind {lab} m/s' for _, _, lab in WIND_BINS[1:]] + ['gentle pulls', 'off-vertical pulls',
                                                                        'twist/push/tap before']
         rows_sorted = sorted(rows, key=lambda r: 0)
-        lines = summarise(rows_sorted, f'rule {rule} ({time.perf_counter() - t1:.0f} s)')
+        lines = summarise(rows_sorted, f'rule {rule_spec} ({gp or GateParams()}; {time.perf_counter() - t1:.0f} s)'
+                          if rule != 'none' else f'rule none ({time.perf_counter() - t1:.0f} s)')
         head, body = lines[:4], lines[4:-1]
         body.sort(key=lambda line: order.index(line.split(' | ')[0][2:]) if line.split(' | ')[0][2:] in order else 99)
         print('\n'.join(head + body + ['']))
