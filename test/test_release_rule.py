@@ -111,6 +111,18 @@ def test_wind_state_rises_fast_ignores_touches_and_needs_history():
     assert gate.pull_bar() > p.min_pull_mps2 + 0.3
 
 
+def test_wind_peak_holds_the_bar_after_a_strong_gust():
+    """wind_peak_k: the bar is also wind_peak_k times the largest |force| of the lagged last wind_peak_s, so one
+    strong gust in a quiet spell (its RMS still small) raises the bar for the next seconds, then it expires."""
+    p = GateParams(wind_k=4.0, wind_peak_k=2.0, wind_peak_s=5.0, wind_lag_s=1.0, wind_min_s=0.0)
+    gate = ConfirmationGate('pull_gate', NAMES, 100.0, p)
+    force = [0.05, -0.05] * 1000 + [0.8] * 30 + [0.05, -0.05] * 100   # 20 s quiet, 0.3 s of 0.8 m/s^2, 2 s quiet
+    _run(gate, force, [0] * len(force), [False] * len(force))
+    assert gate.pull_bar() == pytest.approx(1.6)        # 2 x 0.8, above 4 x RMS
+    _run(gate, [0.05, -0.05] * 300, [0] * 600, [False] * 600)   # 6 s later the peak has left the window
+    assert gate.pull_bar() < 1.0
+
+
 def test_gate_rules_need_their_channel():
     with pytest.raises(ValueError, match='pull_accel_mps2'):
         ConfirmationGate('pull_gate', ('z_error_m',), 100.0)

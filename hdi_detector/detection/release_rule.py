@@ -20,7 +20,9 @@ in :class:`~hdi_detector.detection.streaming.StreamingDetector` and withholds a 
   ``wind_tau_s``, so a gust picking up raises the bar within seconds and a lull lowers it slowly; fed
   with a ``wind_lag_s`` delay so the pull being judged does not raise its own bar), and asks the
   sustained force to reach ``max(min_pull_mps2, wind_k * rms)``. Until the state has seen ``wind_min_s``
-  of the stream no pull is let out: the wind is not known yet (start-up). Steps near a twist or a push
+  of the stream no pull is let out: the wind is not known yet (start-up). The bar is also ``wind_peak_k``
+  times the largest force of the lagged last ``wind_peak_s``: the RMS of a few seconds underestimates a
+  wind that has just picked up, and one strong gust predicts the next better. Steps near a twist or a push
   (from ``wind_lag_s`` before a step the network calls one to ``wind_event_s`` after it) stay out of the
   state: a person's touch is not wind, and a tap before the pull would otherwise raise its bar. In calm air (RMS about 0.1 m/s^2) that is ``min_pull_mps2``; in
   strong gusts a pull has to be proportionally firmer, so a gentle pull in a 2x gust may be withheld:
@@ -51,10 +53,11 @@ feature, else ``warmup``)."""
 class GateParams:
     """Thresholds of the release rule, chosen on the tuning sets only (``test/bench/tune_release_rule.py``
     over ``sets/windy_tuning.json``, ``sets/windy_hard_tuning.json`` and the shipped DDS scenarios flown
-    offline with seeds 0 to 5; the network ``default-sim-v4``; doc/detection.md): a pull needs 0.4 m/s^2
-    held 0.15 s in calm air, and 4 times the wind state's RMS in gusts (rising in 2 s, falling in 10 s,
-    1 s behind, known after 2 s of flight). Without the wind state (``wind_k`` 0) 0.4 to 0.7 m/s^2 dropped
-    27 cups of 80 in the strong-gust set; k 3.5 dropped 3 of 164 flights, k 4 none."""
+    offline with seeds 0 to 5: 164 flights; the network ``default-sim-v4``; doc/detection.md): a pull needs
+    0.4 m/s^2 held 0.15 s in calm air, and in gusts 4 times the wind state's RMS (rising in 2 s, falling in
+    10 s, 1 s behind, known after 2 s of flight) and twice the largest force of the 5 s before that.
+    Without the wind state 0.4 to 0.7 m/s^2 dropped 27 cups of the 80 strong-gust flights; RMS k 3.5
+    alone dropped 3 of 164, k 4 none; the peak term (2x) removed k 3.5's 3, so both are kept as margin."""
 
     warmup_s: float = 0.5
     sustain_s: float = 0.15
@@ -66,10 +69,13 @@ class GateParams:
     wind_lag_s: float = 1.0
     wind_min_s: float = 2.0
     wind_event_s: float = 0.3
+    wind_peak_k: float = 2.0
+    wind_peak_s: float = 5.0
 
     def __post_init__(self) -> None:
         for name in ('warmup_s', 'sustain_s', 'min_pull_mps2', 'min_z_error_m', 'wind_k', 'wind_tau_s',
-                     'wind_attack_s', 'wind_lag_s', 'wind_min_s', 'wind_event_s'):
+                     'wind_attack_s', 'wind_lag_s', 'wind_min_s', 'wind_event_s',
+                     'wind_peak_k', 'wind_peak_s'):
             v = getattr(self, name)
             if not (v == v and v >= 0.0):
                 raise ValueError(f'{name} must be >= 0, got {v}')
@@ -103,6 +109,8 @@ class ConfirmationGate:
         self._min_steps = int(round(self.params.wind_min_s * float(rate_hz)))
         self._event_steps = int(round(self.params.wind_event_s * float(rate_hz)))
         self._touch = (int(Interaction.TWIST), int(Interaction.PUSH))
+        self._peak_steps = max(1, int(round(self.params.wind_peak_s * float(rate_hz))))
+        self._peaks: deque[tuple[int, float]] = deque()  # (sample index, |x|), decreasing |x|: a sliding max
         # The wind state outlives reset(): a gap or a restart of the detector does not change the wind, and
         # forgetting it would lower the bar for the seconds it takes to learn it again.
         self._lagged: deque[float] = deque()
@@ -134,7 +142,8 @@ class ConfirmationGate:
         """What the sustained force must reach now for a pull to be let out [m/s^2]."""
         if not self._wind:
             return self._threshold
-        return max(self._threshold, self.params.wind_k * self.wind_rms())
+        peak = self._peaks[0][1] if self._peaks else 0.0
+        return max(self._threshold, self.params.wind_k * self.wind_rms(), self.params.wind_peak_k * peak)
 
     def _track_wind(self, x: float, interaction: int) -> None:
         sq = x * x
@@ -149,6 +158,13 @@ class ConfirmationGate:
             self._lagged_sum -= old
             if self._last_touch >= k - self._lag_steps - self._event_steps:
                 return  # a touch from this sample's time - wind_event_s until now: not wind
+            if self.params.wind_peak_k > 0.0:
+                i, ax = k - self._lag_steps, math.sqrt(old)
+                while self._peaks and self._peaks[-1][1] <= ax:
+                    self._peaks.pop()
+                self._peaks.append((i, ax))
+                while self._peaks[0][0] <= i - self._peak_steps:
+                    self._peaks.popleft()
             self._ms_n += 1
             tau = self._attack_steps if old > self._ms else self._tau_steps
             self._ms += (old - self._ms) / min(float(self._ms_n), tau)

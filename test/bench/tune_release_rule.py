@@ -94,6 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--wind-lag', default='1', help='comma list of GateParams.wind_lag_s')
     ap.add_argument('--wind-attack', default='10', help='comma list of GateParams.wind_attack_s')
     ap.add_argument('--wind-min', default='0', help='comma list of GateParams.wind_min_s')
+    ap.add_argument('--wind-peak-k', default='0', help='comma list of GateParams.wind_peak_k')
     ap.add_argument('--confirmation-steps', default='',
                     help="comma list of the confirmation filter's n (default: the artifact's)")
     ap.add_argument('--show-dropped', action='store_true', help='name the flights that dropped the cup')
@@ -115,30 +116,31 @@ def main(argv: list[str] | None = None) -> int:
     minutes = sum(r[2].duration_s for r in recs) / 60.0
     print(f'# Release rule tuning: {art.model_id}, {len(recs)} flights, {minutes:.1f} min, sets '
           f'{", ".join(str(s) for s in args.sets)}\n')
-    print('| n | min_pull m/s^2 | sustain s | wind_k | wind_tau s | wind_lag s | attack s | wind_min s | cups dropped | false pulls / min | '
+    print('| n | min_pull m/s^2 | sustain s | wind_k | wind_tau s | wind_lag s | attack s | wind_min s | peak k | cups dropped | false pulls / min | '
           'recall calm | recall windy | latency median ms | p95 calm ms | p95 windy ms |')
-    print('|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|')
+    print('|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|')
     floats = [[float(v) for v in a.split(',')] for a in (args.min_pull, args.sustain, args.wind_k, args.wind_tau,
-                                                          args.wind_lag, args.wind_attack, args.wind_min)]
+                                                          args.wind_lag, args.wind_attack, args.wind_min,
+                                                          args.wind_peak_k)]
     scored = []
-    for n, (a, s, k, tau, lag, att, wmin) in itertools.product(ns, itertools.product(*floats)):
+    for n, (a, s, k, tau, lag, att, wmin, pk) in itertools.product(ns, itertools.product(*floats)):
         flights = [(rec, table, vel, plain_results(art, table, n, bag, args.cache)) for rec, bag, table, vel in recs]
         gp = dataclasses.replace(GateParams(), min_pull_mps2=a, sustain_s=s, wind_k=k, wind_tau_s=tau, wind_lag_s=lag,
-                                 wind_attack_s=att, wind_min_s=wmin)
+                                 wind_attack_s=att, wind_min_s=wmin, wind_peak_k=pk)
         t = score(flights, art, n, gp)
         rc = t['calm'][1] / max(t['calm'][0], 1)
         rw = t['windy'][1] / max(t['windy'][0], 1)
         lat = t['lat_calm'] + t['lat_windy']
-        print(f'| {n} | {a:g} | {s:g} | {k:g} | {tau:g} | {lag:g} | {att:g} | {wmin:g} | {t["dropped"]} | {t["false"] / minutes:.3f} | '
+        print(f'| {n} | {a:g} | {s:g} | {k:g} | {tau:g} | {lag:g} | {att:g} | {wmin:g} | {pk:g} | {t["dropped"]} | {t["false"] / minutes:.3f} | '
               f'{rc:.3f} ({t["calm"][1]}/{t["calm"][0]}) | {rw:.3f} ({t["windy"][1]}/{t["windy"][0]}) | '
               f'{_p(lat, 50):.0f} | {_p(t["lat_calm"], 95):.0f} | {_p(t["lat_windy"], 95):.0f} |', flush=True)
         if args.show_dropped and t['dropped_flights']:
             print(f'|   dropped: {" ".join(t["dropped_flights"])} |')
-        scored.append((t['dropped'], -(t['calm'][1] + t['windy'][1]), _p(t['lat_windy'], 95), (n, a, s, k, tau, lag, att, wmin)))
+        scored.append((t['dropped'], -(t['calm'][1] + t['windy'][1]), _p(t['lat_windy'], 95), (n, a, s, k, tau, lag, att, wmin, pk)))
     best = min(scored)
-    n, a, s, k, tau, lag, att, wmin = best[3]
+    n, a, s, k, tau, lag, att, wmin, pk = best[3]
     print(f'\nchosen: n {n}, min_pull_mps2 {a:g}, sustain_s {s:g}, wind_k {k:g}, wind_tau_s {tau:g}, wind_lag_s {lag:g}, wind_attack_s {att:g}, '
-          f'wind_min_s {wmin:g} '
+          f'wind_min_s {wmin:g}, wind_peak_k {pk:g} '
           f'({best[0]} cups dropped, {-best[1]} pulls released)')
     return 0
 
