@@ -18,6 +18,10 @@ simulated, so the set keeps its meaning when the wind model is recalibrated. Set
 - ``sets/windy_eval.json`` (seed 14001, 120 flights): the held-out evaluation set. Never trained or
   tuned on; every figure reported on it is measured once per model or rule.
 - ``sets/windy_tuning.json`` (seed 14002, 60 flights): where release rules and thresholds are tuned.
+- ``sets/windy_hard_tuning.json`` (seed 14003, 80 flights, ``--gust-levels 1.5,2``): strong gusts only, the
+  second tuning set (the wind state's thresholds).
+- ``sets/windy_eval2.json`` (seed 14004, 140 flights, drawn like windy_eval): a second held-out set, drawn
+  after windy_eval had been measured with the wind state.
 
 Training data use other seeds (``generate_flights`` seeds 101 and up, and ``draw --seed 14100`` and up).
 """
