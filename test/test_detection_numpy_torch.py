@@ -1,11 +1,15 @@
 """The vehicle's numpy detector against the torch step on the sample bags (the shipped default from its .npz
-against the .pt training wrote; an ensemble too): the same class on every step; probabilities within 1e-6 where
-the arithmetic's precision allows it (both in float64: the same numbers to ~1e-12), and within FLOAT32_TOLERANCE
-in the detector's float32.
+against the .pt training wrote; an ensemble too): the same class on every step and probabilities within 1e-6.
 
-Why not 1e-6 in float32: float32 rounding, carried through ~1000 recurrent steps, leaves a few 1e-6 between any
-two implementations; torch differs from itself by as much (measured on payload_handover: torch with oneDNN's
-LSTM kernel against torch's native one 4.9e-6, numpy against torch 3.6e-6; see test/bench/bench_onboard_memory.py).
+What is compared: the detector as the vehicle runs it (``backend='numpy'``, which computes in float64:
+``streaming.NUMPY_STEP_DTYPE``) against the detector with ``backend='torch'`` (torch's float32 forward, one step
+per call, as ``detector_node backend:=torch`` runs it), step by step over each bag's feature table; and the
+numpy step against torch's forward run in float64 over the whole sequence (the exact arithmetic: ~1e-15).
+
+Why float64 in numpy: both float32 implementations sit 5e-7 to 1e-6 from the exact result, each by its own
+rounding (a different summation order in the matrix-vector products), so numpy float32 against torch float32
+reached 1.2e-6 on the wind bag (3.6e-6 with an earlier default model); numpy in float64 leaves only torch's own
+rounding (at most 8.4e-7 on the four bags with the current default).
 """
 from __future__ import annotations
 
@@ -22,7 +26,6 @@ torch.set_num_threads(1)
 
 BAGS = sorted(p.parent for p in (REPO_ROOT / 'bags').glob('*/metadata.yaml'))
 TOLERANCE = 1e-6
-FLOAT32_TOLERANCE = 1e-5
 
 
 def _run(detector: StreamingDetector, table) -> tuple[np.ndarray, np.ndarray]:
@@ -42,7 +45,7 @@ def _compare(numpy_art, torch_art, bag) -> None:
     cls_t, p_t = _run(ref, table)
     assert (cls_np == cls_t).all(), f'{bag.name}: {int((cls_np != cls_t).sum())} steps classified differently'
     worst = float(np.abs(p_np - p_t).max())
-    assert worst <= FLOAT32_TOLERANCE, f'{bag.name}: probabilities differ by up to {worst:.2e}'
+    assert worst <= TOLERANCE, f'{bag.name}: probabilities differ by up to {worst:.2e}'
 
 
 @pytest.mark.parametrize('bag', BAGS, ids=[b.name for b in BAGS])
@@ -63,7 +66,7 @@ def test_numpy_step_equals_torch_in_float64_on_sample_bags(bag):
     with torch.no_grad():
         p_t = torch.softmax(model(torch.from_numpy(x)[None])[0][0], dim=-1).numpy()
     assert (p_np.argmax(axis=1) == p_t.argmax(axis=1)).all()
-    assert float(np.abs(p_np - p_t).max()) <= TOLERANCE
+    assert float(np.abs(p_np - p_t).max()) <= 1e-12   # the same arithmetic, to float64 rounding
 
 
 def _softmax(z: np.ndarray) -> np.ndarray:

@@ -50,6 +50,14 @@ class DetectorConfigError(ValueError):
     """The artifact, the confirmation settings or the stream's feature names do not fit together."""
 
 
+NUMPY_STEP_DTYPE = np.float64
+"""Precision of the numpy step. In float64 it is the exact LSTM (torch's forward run in float64, to ~1e-15), so
+the vehicle's probabilities differ from torch's float32 step (``backend='torch'``) only by torch's own rounding:
+below 8.4e-7 on the four sample bags. In float32 numpy added a second rounding, independent of torch's (a
+different summation order in its matrix-vector products): up to 1.2e-6 between the two (issue 21). The cost is
+a few microseconds per step."""
+
+
 def default_confirmation_steps(artifact: ArtifactInfo) -> int:
     """The n to use when none is given: the artifact's ``confirmation_steps`` (the n its evaluation used)
     when training recorded one (> 1), else DEFAULT_CONFIRMATION_S worth of steps at its feature rate."""
@@ -209,21 +217,25 @@ class StreamingDetector(_ArtifactInference):
         self._np_step = None
         if backend != 'torch':
             if isinstance(artifact, NumpyArtifact):
-                self._np_step = lstm_step.numpy_step(artifact.weights, artifact.architecture)
+                self._np_step = lstm_step.numpy_step(artifact.weights, artifact.architecture, NUMPY_STEP_DTYPE)
             else:  # a torch artifact: its state dict as arrays, where the numpy step reproduces the network
                 from hdi_detector.artifact.pt import numpy_weights
                 try:
-                    self._np_step = lstm_step.numpy_step(numpy_weights(self.model), self.model.architecture())
+                    self._np_step = lstm_step.numpy_step(numpy_weights(self.model), self.model.architecture(),
+                                                         NUMPY_STEP_DTYPE)
                 except ValueError as exc:
                     if backend == 'numpy':
                         raise DetectorConfigError(f'numpy backend cannot run this model: {exc}') from None
         self.backend = 'numpy' if self._np_step is not None else 'torch'
+        self._in_dtype = NUMPY_STEP_DTYPE if self._np_step is not None else np.float32   # torch's: the weights'
         if self.backend == 'torch':
             self._use_torch(num_threads)
         self._state: Any = None  # carried (h, c) (numpy or torch, per the backend)
         self._last_stamp_s: float | None = None
         self._pending_reset: str | None = None  # the first step starts from the zero state, no reset
         self.steps = 0
+        self.missing_steps = 0
+        """Feature steps absent between accepted ones (holes shorter than max_gap_s); each restarts the count."""
         self.max_abs_z = MAX_ABS_Z
         self.rejections: Counter[str] = Counter()
         self.resets: Counter[str] = Counter()
@@ -293,7 +305,7 @@ class StreamingDetector(_ArtifactInference):
         if float(np.abs(z64).max()) > self.max_abs_z:
             self.rejections[REJECT_OUT_OF_RANGE] += 1
             return None
-        z = z64.astype(np.float32)
+        z = z64.astype(self._in_dtype)
         reason = self._gap_reset(stamp_s)
         if reason is False:
             self.rejections[REJECT_STAMP] += 1
@@ -340,6 +352,11 @@ class StreamingDetector(_ArtifactInference):
                 self.resets[RESET_BACKWARDS] += 1
             elif dt_s <= 0.0:
                 return False
+            elif dt_s > 1.5 / self.feature_rate_hz:
+                # Steps missing in between (skipped upstream or lost): the LSTM carries on over the hole, but n
+                # consecutive steps must be n consecutive steps, so the count restarts (issue 20 item 5).
+                self.missing_steps += int(round(dt_s * self.feature_rate_hz)) - 1
+                self.confirmation.reset()
         if reason is not None:
             self._state = None
             self.confirmation.reset()

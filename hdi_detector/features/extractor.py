@@ -73,7 +73,7 @@ def _positive(name: str, value: float) -> float:
 class FeatureExtractor:
     """Turns estimator states, setpoints and motor commands (fed in stamp order) into fixed-rate features."""
 
-    HISTORY = 256  # setpoint / motor samples kept for the "latest <= boundary" lookup
+    HISTORY = 256  # feature periods of setpoint / motor samples kept for the "latest <= boundary" lookup
 
     def __init__(self, feature_set: str = 'six_ez', rate_hz: float = DEFAULT_RATE_HZ, normalisation_g: float = 1.0,
                  max_state_age_s: float = MAX_STATE_AGE_S, max_motor_age_s: float = MAX_MOTOR_AGE_S,
@@ -142,7 +142,7 @@ class FeatureExtractor:
         if self._setpoints and ns < self._setpoints[-1][0]:
             self.rejections['out_of_order_setpoint'] += 1
             return False
-        self._setpoints.append((ns, (px, py, pz), float(yaw_rad)))
+        self._hold(self._setpoints, (ns, (px, py, pz), float(yaw_rad)))
         return True
 
     def update_motors(self, stamp_s: float, commands) -> bool:
@@ -155,8 +155,19 @@ class FeatureExtractor:
         if self._motors and ns < self._motors[-1][0]:
             self.rejections['out_of_order_motors'] += 1
             return False
-        self._motors.append((ns, u))
+        self._hold(self._motors, (ns, u))
         return True
+
+    def _hold(self, history: deque, entry: tuple) -> None:
+        """Append ``entry`` to a zero-order-held stream's history, replacing the last entry when both fall in the
+        same feature period: a boundary only ever uses the latest sample stamped <= it, so the history then
+        spans HISTORY feature periods whatever the stream's rate. A fixed count of raw samples spanned 51 ms of
+        motor commands fed at 5 kHz, less than the state stream lagged under load: every step found no motor
+        command old enough and was skipped ('no_motors', issue 20 item 5)."""
+        if history and _ceil_to(history[-1][0], self.period_ns) == _ceil_to(entry[0], self.period_ns):
+            history[-1] = entry
+        else:
+            history.append(entry)
 
     def update_state(self, state: StateLike) -> list[FeatureStep]:
         """Add an estimator output; returns the feature steps whose boundaries this stamp closed."""

@@ -11,6 +11,7 @@ with every label 0 is ``none``.
 from __future__ import annotations
 
 import csv
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,6 +24,14 @@ from hdi_detector.interactions import CLASS_NAMES, Interaction
 
 class DatasetError(ValueError):
     """A feature table is malformed or lacks what a model needs (names the file)."""
+
+
+MIN_ROWS = 2
+MAX_ABS_FEATURE = 1e6
+"""No feature of ALL_FEATURES comes near it (accelerations in m/s^2, angles, motor commands in [0, 1], height
+errors in m): a value beyond it is a corrupt file, refused before it reaches a network (where 1e300 overflows)."""
+MAX_ABS_T_S = 1e10
+"""Times up to ~300 years: epoch stamps (1.7e9 s) pass, 1e300 (which breaks resampling) does not."""
 
 
 @dataclass
@@ -73,10 +82,17 @@ def load_feature_csv(path: str | Path) -> FeatureTable:
     try:
         with path.open(newline='') as fh:
             header = next(csv.reader(fh))
-        data = np.loadtxt(path, delimiter=',', skiprows=1, ndmin=2)
+        with warnings.catch_warnings():   # a header without rows: refused below, by row count
+            warnings.simplefilter('ignore', UserWarning)
+            data = np.loadtxt(path, delimiter=',', skiprows=1, ndmin=2)
     except (OSError, StopIteration, ValueError) as exc:
         raise DatasetError(f'{path}: cannot read feature table ({exc})') from None
     header = [h.strip() for h in header]
+    unknown = [h for h in header if h != 't_s' and h not in ALL_FEATURES and not h.startswith('label_')]
+    if unknown:
+        raise DatasetError(f'{path}: unknown columns {unknown}')
+    if len(data) < MIN_ROWS:
+        raise DatasetError(f'{path}: {len(data)} data row(s); a flight table needs at least {MIN_ROWS}')
     if 't_s' not in header:
         raise DatasetError(f'{path}: no t_s column (columns: {header})')
     if data.shape[1] != len(header):
@@ -84,17 +100,24 @@ def load_feature_csv(path: str | Path) -> FeatureTable:
     if not np.all(np.isfinite(data)):
         raise DatasetError(f'{path}: non-finite values in the table')
     t = data[:, header.index('t_s')]
+    if np.abs(t).max() > MAX_ABS_T_S:
+        raise DatasetError(f'{path}: t_s reaches {float(np.abs(t).max()):.3g} s (limit {MAX_ABS_T_S:g} s)')
     if np.any(np.diff(t) <= 0):
         raise DatasetError(f'{path}: t_s is not strictly increasing')
     names = tuple(h for h in header if h in ALL_FEATURES)
-    unknown = [h for h in header if h != 't_s' and h not in ALL_FEATURES and not h.startswith('label_')]
-    if unknown:
-        raise DatasetError(f'{path}: unknown columns {unknown}')
+    for n in names:
+        col = data[:, header.index(n)]
+        if (big := np.flatnonzero(np.abs(col) > MAX_ABS_FEATURE)).size:
+            raise DatasetError(f'{path}: {n} is {col[big[0]]:.3g} in data row {big[0] + 1} (beyond '
+                               f'+-{MAX_ABS_FEATURE:g}; {big.size} such value(s))')
     label_cols = [h for h in header if h.startswith('label_')]
     labels = np.zeros(len(t), dtype=np.int64)
     classes = ['none']
     for col in label_cols:
-        cls = Interaction.from_label(col[len('label_'):])
+        try:
+            cls = Interaction.from_label(col[len('label_'):])
+        except ValueError as exc:
+            raise DatasetError(f'{path}: column {col}: {exc}') from None
         on = data[:, header.index(col)] > 0.5
         if np.any(on & (labels != 0)):
             raise DatasetError(f'{path}: rows labelled with more than one class ({col})')

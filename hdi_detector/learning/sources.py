@@ -46,6 +46,21 @@ def load_tables(paths: Iterable[str | Path], rate_hz: float, feature_set: str = 
     return tables
 
 
+def missing_features(tables: Iterable[FeatureTable], feature_sets: Iterable[str]) -> str | None:
+    """Why ``tables`` cannot train every one of ``feature_sets`` (the first table lacking a feature), or None:
+    asked before training starts, so a CSV without a column is one clear error, not a traceback mid-search."""
+    from hdi_detector.features.definitions import feature_names
+    for fs in dict.fromkeys(feature_sets):
+        try:
+            need = feature_names(fs)
+        except ValueError as exc:
+            return str(exc)
+        for t in tables:
+            if lacking := [n for n in need if n not in t.names]:
+                return f'{t.source}: lacks feature(s) {lacking} of feature set {fs!r} (has {list(t.names)})'
+    return None
+
+
 def split_flights(tables: Sequence[FeatureTable], fractions: Sequence[float],
                   rng: np.random.Generator) -> list[list[FeatureTable]]:
     """Split whole flights into groups (e.g. train/val/test) of the given fractions, shuffled by ``rng``.

@@ -171,7 +171,7 @@ def main(argv: list[str] | None = None) -> int:
     from hdi_detector.learning.evaluation import metrics_markdown, write_report
     from hdi_detector.learning.loo import choose_n, fit_and_confirm, leave_one_flight_out
     from hdi_detector.learning.search import best_config, default_storage, run_search
-    from hdi_detector.learning.sources import load_tables, split_flights
+    from hdi_detector.learning.sources import load_tables, missing_features, split_flights
 
     log = (lambda *a: None) if args.quiet else (lambda *a: print(*a, file=sys.stderr, flush=True))
     try:
@@ -183,6 +183,8 @@ def main(argv: list[str] | None = None) -> int:
     classes = tuple(args.classes.split(',')) if args.classes else \
         tuple(c for c in ('none', 'pull', 'twist', 'push', 'wind') if any(c in t.class_names for t in tables))
     base, space = _base(args), _space(args)
+    if problem := missing_features([*tables, *(val or []), *test], [base.feature_set, *space.feature_sets]):
+        return cli.report(parser.prog, problem)
     log(f'train: {len(tables)} flights, classes {classes}, rate {args.rate_hz:g} Hz')
     t0 = time.perf_counter()
 

@@ -57,14 +57,22 @@ from hdi_detector.features.state_pairing import StatePairer
 from hdi_detector.input_checks import CheckedInput, Limits, check_motors, check_quaternion, check_vector
 from hdi_detector.nodes.node_guard import NodeClock, ParameterLockParams, StampGuardParams, lock_parameters, stamp_guard
 from hdi_detector.nodes.parameters import LogThrottleParams, declare_parameters, param
+from hdi_detector.nodes.raw_inputs import RawReader
 from hdi_detector.nodes.sensor_loop import IoLoopParams, check_io_loop, drain, spin_node
-from hdi_detector.rosio.stamps import header_s, set_stamp
+from hdi_detector.rosio.stamps import set_stamp
 from hdi_detector_msgs.msg import Features, MotorCommands
 
 INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200, reliability=ReliabilityPolicy.BEST_EFFORT,
                        durability=qos_profile_sensor_data.durability)
 OUTPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50, reliability=ReliabilityPolicy.RELIABLE)
 DRAIN_LIMIT = 200
+ODOM_FIELDS = tuple(f'pose.pose.{k}' for k in ('position.x', 'position.y', 'position.z', 'orientation.x',
+                                               'orientation.y', 'orientation.z', 'orientation.w'))
+ACCEL_FIELDS = ('vector.x', 'vector.y', 'vector.z')
+SETPOINT_FIELDS = tuple(f'pose.{k}' for k in ('position.x', 'position.y', 'position.z', 'orientation.x',
+                                               'orientation.y', 'orientation.z', 'orientation.w'))
+UNDECODABLE = 'undecodable'
+STEP_DROPS = ('stale_state', 'no_setpoint', 'no_motors', 'stale_motors')   # FeatureExtractor's skipped steps
 
 
 @dataclass(frozen=True)
@@ -120,10 +128,15 @@ class FeatureNode(Node):
         # takes them first), so inputs stamped b that arrive with the state stamped b are in before it closes
         # step b.
         self.received = {'odom': 0, 'accel': 0, 'motors': 0, 'setpoint': 0}   # messages in (diagnostics)
-        self._held_subs = (self.create_subscription(PoseStamped, 'setpoint', self._on_setpoint, INPUT_QOS),
-                           self.create_subscription(MotorCommands, 'motor_commands', self._on_motors, INPUT_QOS))
-        self._state_subs = (self.create_subscription(Odometry, 'odom', self._on_odom, INPUT_QOS),
-                            self.create_subscription(Vector3Stamped, 'state/accel_world', self._on_accel, INPUT_QOS))
+        # Taken raw and read with struct (raw_inputs): building each message object cost more CPU than all the
+        # node's own work, and a node short of CPU loses input (issue 20 item 5).
+        self._held_subs = (self._raw_sub(PoseStamped, 'setpoint', self._on_setpoint),
+                           self._raw_sub(MotorCommands, 'motor_commands', self._on_motors))
+        self._state_subs = (self._raw_sub(Odometry, 'odom', self._on_odom),
+                            self._raw_sub(Vector3Stamped, 'state/accel_world', self._on_accel))
+        self._readers = {'odom': RawReader(Odometry, ODOM_FIELDS), 'accel': RawReader(Vector3Stamped, ACCEL_FIELDS),
+                         'setpoint': RawReader(PoseStamped, SETPOINT_FIELDS),
+                         'motors': RawReader(MotorCommands, ('commands',))}
         self.io_loop = check_io_loop(p)
         # Every input is judged against this node's own clock and against what the vehicle can produce first
         # (issue 20): one message stamped in the future, or carrying 1e30, must not reach the extractor.
@@ -144,10 +157,18 @@ class FeatureNode(Node):
             RateCheck('setpoint', lambda: self.received['setpoint'], stale_s=5.0),
             RateCheck('features', lambda: self.published, expected_hz=rate_hz, stale_s=0.5)],
             extra=lambda: {f'rejected.{k}': v for k, v in self._extractor.rejections.items()}
+            | {f'dropped_steps.{k}': v for k, v in self.dropped_steps.items()}
             | {'unpaired_state_dropped': self._pairer.dropped})
         self.get_logger().info(f'features {feature_set} {list(self._extractor.names)} at {rate_hz:g} Hz, G {g:g}')
         # normalisation_g too: sysid then cannot set it
         self.parameters_locked = lock_parameters(self, p.parameters_locked)
+
+    @property
+    def dropped_steps(self) -> dict[str, int]:
+        """Feature steps not published, by reason (an input missing or too old for the step), and the pairs of
+        state halves given up on: every step is either published whole or counted here."""
+        return {k: v for k, v in self._extractor.rejections.items() if k in STEP_DROPS} | (
+            {'unpaired_state': self._pairer.dropped} if self._pairer.dropped else {})
 
     @property
     def extractor(self) -> FeatureExtractor:
@@ -182,36 +203,53 @@ class FeatureNode(Node):
         self._warn()
         return False
 
-    def _on_odom(self, msg: Odometry) -> None:
-        self.received['odom'] += 1
-        p, q = msg.pose.pose.position, msg.pose.pose.orientation
-        stamp_s = header_s(msg.header)
-        position, q_wxyz = (p.x, p.y, p.z), (q.w, q.x, q.y, q.z)  # ROS x, y, z, w -> [w, x, y, z]
+    def _raw_sub(self, msg_type: type, topic: str, callback):
+        return self.create_subscription(msg_type, topic, callback, INPUT_QOS, raw=True)
+
+    def _read(self, name: str, data: bytes) -> tuple[float, tuple[float, ...]] | None:
+        """``(stamp_s, values)`` of one raw message; None (counted '<input>.undecodable') if it is not CDR of
+        the topic's type."""
+        self.received[name] += 1
+        got = self._readers[name].read(data)
+        if got is None:
+            self._checks[name].reject(UNDECODABLE)
+            self._warn()
+        return got
+
+    def _on_odom(self, data: bytes) -> None:
+        got = self._read('odom', data)
+        if got is None:
+            return
+        stamp_s, (px, py, pz, qx, qy, qz, qw) = got
+        position, q_wxyz = (px, py, pz), (qw, qx, qy, qz)  # ROS x, y, z, w -> [w, x, y, z]
         if self._accept('odom', stamp_s, check_vector(position, self._limits.position_abs_m)
                         or check_quaternion(q_wxyz, self._limits)):
             self._state(self._pairer.add_odom(stamp_s, position, q_wxyz))
 
-    def _on_accel(self, msg: Vector3Stamped) -> None:
-        self.received['accel'] += 1
-        v = msg.vector
-        stamp_s = header_s(msg.header)
-        if self._accept('accel', stamp_s, check_vector((v.x, v.y, v.z), self._limits.accel_abs_mps2)):
-            self._state(self._pairer.add_accel(stamp_s, (v.x, v.y, v.z)))
-
-    def _on_setpoint(self, msg: PoseStamped) -> None:
-        self.received['setpoint'] += 1
-        p, q = msg.pose.position, msg.pose.orientation
-        stamp_s = header_s(msg.header)
-        if not self._accept('setpoint', stamp_s, check_vector((p.x, p.y, p.z), self._limits.position_abs_m)
-                            or check_vector((q.x, q.y, q.z, q.w), 2.0)):
+    def _on_accel(self, data: bytes) -> None:
+        got = self._read('accel', data)
+        if got is None:
             return
-        if not self._extractor.update_setpoint(stamp_s, (p.x, p.y, p.z), yaw_of((q.w, q.x, q.y, q.z))):
+        stamp_s, v = got
+        if self._accept('accel', stamp_s, check_vector(v, self._limits.accel_abs_mps2)):
+            self._state(self._pairer.add_accel(stamp_s, v))
+
+    def _on_setpoint(self, data: bytes) -> None:
+        got = self._read('setpoint', data)
+        if got is None:
+            return
+        stamp_s, (px, py, pz, qx, qy, qz, qw) = got
+        if not self._accept('setpoint', stamp_s, check_vector((px, py, pz), self._limits.position_abs_m)
+                            or check_vector((qx, qy, qz, qw), 2.0)):
+            return
+        if not self._extractor.update_setpoint(stamp_s, (px, py, pz), yaw_of((qw, qx, qy, qz))):
             self._warn()
 
-    def _on_motors(self, msg: MotorCommands) -> None:
-        self.received['motors'] += 1
-        stamp_s = header_s(msg.header)
-        commands = list(msg.commands)
+    def _on_motors(self, data: bytes) -> None:
+        got = self._read('motors', data)
+        if got is None:
+            return
+        stamp_s, commands = got
         if not self._accept('motors', stamp_s, check_motors(commands, self._limits, count=4)):
             return
         if not self._extractor.update_motors(stamp_s, commands):
@@ -264,6 +302,7 @@ def main(args: list[str] | None = None) -> int:
     """Run the node until Ctrl-C; exit status 1 on a bad artifact or parameter."""
     return run_node('feature_node', FeatureNode, args=args, spin=spin_node, start_errors=Exception,
                     summary=lambda node: (f'published {node.published} feature steps; '
+                                          f'dropped steps: {node.dropped_steps}; '
                                           f'rejections: {dict(node.extractor.rejections)}; '
                                           f'input rejections: {dict(node.input_rejections)}'))
 

@@ -56,7 +56,10 @@ def set_time_ns(time_msg: Any, t_ns: int) -> None:
 
 
 def msg_stamp_ns(msg: Any) -> int | None:
-    """A message's ``header.stamp`` in nanoseconds; None for a message without a header."""
+    """A message's ``header.stamp`` in nanoseconds; None for a message without a header. Raw CDR bytes (a
+    subscription taken raw, whose type starts with a std_msgs/Header) give their header's stamp."""
+    if isinstance(msg, (bytes, bytearray)):
+        return header_stamp_ns(msg) if len(msg) >= 12 else None
     header = getattr(msg, 'header', None)
     return None if header is None else time_ns(header.stamp)
 

@@ -168,7 +168,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     from hdi_detector.ros_env import enforce_loopback
     enforce_loopback()
-    domain = int(os.environ.get('HDI_BENCH_DOMAIN_ID', 40 + os.getpid() % 50))
+    if 'HDI_BENCH_DOMAIN_ID' in os.environ:
+        domain = int(os.environ['HDI_BENCH_DOMAIN_ID'])
+    else:   # a domain no test session or other benchmark holds (the tests' flock in test/conftest.py)
+        from conftest import TEST_DOMAIN_ID as domain
     print(f'load average at start: {_loadavg()} ({os.cpu_count()} cores)')
     with tempfile.TemporaryDirectory(prefix='bench_onboard_') as tmp:
         tmp = Path(tmp)
