@@ -71,6 +71,51 @@ def probe_variant(label: str, log_dir: Path, domain_id: int, env: dict, params: 
     return {n: vars(f) for n, f in figures.items()}
 
 
+def phase_variant(log_dir: Path, domain_id: int) -> dict[str, dict]:
+    """This tree's onboard nodes started through test/bench/startup_phases.py: per node, seconds from the process
+    start to each phase mark (and its CPU time then), and to the probe's first message."""
+    import re
+
+    from onboard_probe import ONBOARD, OnboardRun
+
+    from hdi_detector.system import processes
+
+    wrapper = str(Path(__file__).with_name('startup_phases.py'))
+    started: dict[str, float] = {}
+    argv, start = processes.NodeSpec.argv, processes.ProcessGroup.start
+
+    def phased_argv(spec):
+        a = argv(spec)
+        return [sys.executable, wrapper, spec.name, *a[1:]] if spec.name in FIVE else a
+
+    def timed_start(group, spec):
+        started[spec.name] = time.monotonic()
+        return start(group, spec)
+    processes.NodeSpec.argv, processes.ProcessGroup.start = phased_argv, timed_start
+    run = OnboardRun(log_dir, domain_id)
+    out: dict[str, dict] = {}
+    try:
+        run.start_feed()
+        for name in ONBOARD:
+            fig = run.start(name, 60.0)
+            out[name] = {'probe saw first message': (fig.first_message_s, fig.cpu_to_first_s)}
+    finally:
+        run.stop()
+        processes.NodeSpec.argv, processes.ProcessGroup.start = argv, start
+    for name in FIVE:
+        for m in re.finditer(r'PHASE (.+?) (\d+\.\d+) cpu (\S+)', run.log_text(name)):
+            out[name].setdefault(m.group(1), (float(m.group(2)) - started[name], float(m.group(3))))
+    return out
+
+
+def print_phases(phases: dict[str, dict]) -> None:
+    """Per node: the phase marks in time order, seconds after the process start (CPU seconds)."""
+    print('\nstart-up phases, s after the process start (CPU s of the process then):')
+    for name in FIVE:
+        marks = sorted(phases.get(name, {}).items(), key=lambda kv: kv[1][0] if kv[1][0] is not None else 1e9)
+        print(f'  {name}: ' + '; '.join(f'{k} {_fmt(t, "s")} ({_fmt(c, "s")})' for k, (t, c) in marks))
+
+
 def demo_variant(label: str, out_dir: Path, domain_id: int, env: dict, params: dict) -> dict:
     """Fly the demo with this variant's code (and node parameters) in a child process; the onboard nodes'
     VmRSS samples."""
@@ -165,6 +210,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--torch-step', action='store_true', help="also this tree with detector backend:=torch")
     parser.add_argument('--demo', action='store_true', help='also fly the demo per variant and sample RSS')
     parser.add_argument('--json', type=Path, default=None, help='write all figures here')
+    parser.add_argument('--phases', action='store_true', help='also start this tree\'s nodes through '
+                        'startup_phases.py and print when each import, participant, first input and first output '
+                        'happened (own cost, input waits and discovery told apart)')
     args = parser.parse_args(argv)
     from hdi_detector.ros_env import enforce_loopback
     enforce_loopback()
@@ -190,7 +238,10 @@ def main(argv: list[str] | None = None) -> int:
             print(f'  {label}: {time.monotonic() - t0:.0f} s, load average {_loadavg()}', flush=True)
             if args.demo:
                 demos[label] = demo_variant(label, tmp / f'demo{k}', domain, env, params)
+        phases = phase_variant(tmp / 'phases', domain) if args.phases else None
     report(results)
+    if phases:
+        print_phases(phases)
     for label, d in demos.items():
         if not d:
             continue
@@ -200,7 +251,7 @@ def main(argv: list[str] | None = None) -> int:
               f'peak (VmHWM) together {sum(d["peaks"].values()):.0f} MB')
     print(f'\nload average at end: {_loadavg()}')
     if args.json:
-        args.json.write_text(json.dumps({'nodes': results, 'demo': demos}, indent=1, default=str))
+        args.json.write_text(json.dumps({'nodes': results, 'demo': demos, 'phases': phases}, indent=1, default=str))
     return 0
 
 

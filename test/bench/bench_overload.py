@@ -220,8 +220,9 @@ class Observer:
 
 def _published(log: str) -> int | None:
     """The count a node's exit summary starts with ('published N ...')."""
-    lines = [ln for ln in log.splitlines() if ': published ' in ln]
-    return int(lines[-1].rsplit(': published ', 1)[1].split()[0]) if lines else None
+    import re
+    found = re.findall(r': published (\d+) (?:feature steps|detections);', log)
+    return int(found[-1]) if found else None
 
 
 def _missing(log: str) -> int | None:
