@@ -245,6 +245,17 @@ class OnboardRun:
         return self.group.log_text(name)
 
 
+def bench_domain() -> int:
+    """The DDS domain of a benchmark run (DDS on loopback from here on): HDI_BENCH_DOMAIN_ID, or one no test
+    session or other benchmark holds (the tests' flock, test/conftest.py). ros_env allows 0..101 only."""
+    from hdi_detector.ros_env import enforce_loopback
+    enforce_loopback()
+    if 'HDI_BENCH_DOMAIN_ID' in os.environ:
+        return int(os.environ['HDI_BENCH_DOMAIN_ID'])
+    from conftest import TEST_DOMAIN_ID
+    return TEST_DOMAIN_ID
+
+
 def pythonpath_env(tree: Path | str) -> dict[str, str]:
     """Environment that runs the nodes from another source tree (e.g. the code before a change)."""
     return {'PYTHONPATH': os.pathsep.join([str(tree), *filter(None, [os.environ.get('PYTHONPATH', '')])])}

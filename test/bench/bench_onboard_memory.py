@@ -214,12 +214,8 @@ def main(argv: list[str] | None = None) -> int:
                         'startup_phases.py and print when each import, participant, first input and first output '
                         'happened (own cost, input waits and discovery told apart)')
     args = parser.parse_args(argv)
-    from hdi_detector.ros_env import enforce_loopback
-    enforce_loopback()
-    if 'HDI_BENCH_DOMAIN_ID' in os.environ:
-        domain = int(os.environ['HDI_BENCH_DOMAIN_ID'])
-    else:   # a domain no test session or other benchmark holds (the tests' flock in test/conftest.py)
-        from conftest import TEST_DOMAIN_ID as domain
+    from onboard_probe import bench_domain
+    domain = bench_domain()
     print(f'load average at start: {_loadavg()} ({os.cpu_count()} cores)')
     with tempfile.TemporaryDirectory(prefix='bench_onboard_') as tmp:
         tmp = Path(tmp)

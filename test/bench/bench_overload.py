@@ -353,12 +353,8 @@ def main(argv: list[str] | None = None) -> int:
                         help='run the nodes and the feeder under SCHED_FIFO at this priority, as a real-time vehicle '
                         'runs the detection chain (root or an rtprio limit; 0 = the normal scheduler)')
     args = parser.parse_args(argv)
-    from hdi_detector.ros_env import enforce_loopback
-    enforce_loopback()
-    if 'HDI_BENCH_DOMAIN_ID' in os.environ:
-        domain = int(os.environ['HDI_BENCH_DOMAIN_ID'])
-    else:   # a domain no test session or other benchmark holds (the tests' flock in test/conftest.py)
-        from conftest import TEST_DOMAIN_ID as domain
+    from onboard_probe import bench_domain
+    domain = bench_domain()
     print(f'profile {args.profile} {PROFILES[args.profile]} Hz nominal; SCHED_FIFO {args.fifo_priority or "off"}; '
           'load average at start '
           f"{' '.join(Path('/proc/loadavg').read_text().split()[:3])} ({os.cpu_count()} cores)", flush=True)
