@@ -36,7 +36,7 @@ os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import qos_profile_sensor_data
 
 from hdi_detector.detection.streaming import (DetectorConfigError, StreamingDetector,
                                               default_confirmation_steps)
@@ -57,10 +57,6 @@ NODE_NAME = 'detector_node'
 EXIT_BAD_ARTIFACT = 1
 EXIT_STREAM_MISMATCH = 2
 LOG_THROTTLE_S = 2.0
-FEATURES_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50, reliability=ReliabilityPolicy.BEST_EFFORT,
-                          durability=qos_profile_sensor_data.durability)
-"""Best effort (matches a reliable or a best-effort publisher), 0.5 s of steps deep at 100 Hz: the sensor-data
-profile's depth 5 overflowed whenever the node was off the CPU for 50 ms, and lost steps unseen (issue 20)."""
 
 
 class StreamMismatchError(RuntimeError):
@@ -126,7 +122,7 @@ class DetectorNode(Node):
 
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._pub = self.create_publisher(Detection, 'detection', DETECTION_QOS)
-        self._sub = self.create_subscription(Features, 'features', self._on_features, FEATURES_QOS)
+        self._sub = self.create_subscription(Features, 'features', self._on_features, qos_profile_sensor_data)
         self.io_loop = check_io_loop(p)
         rate_hz = float(self.detector.artifact.feature_rate_hz)
         self.diagnostics = Diagnostics(self, hardware_id=self.detector.model_id)
