@@ -131,7 +131,8 @@ class DetectorNode(Node):
                       expected_hz=rate_hz, stale_s=0.5),
             RateCheck('detection', lambda: self.published, expected_hz=rate_hz, stale_s=0.5)],
             extra=lambda: {'model_id': self.detector.model_id, 'confirmation_steps': self.detector.confirmation_steps}
-            | {f'rejected.{k}': v for k, v in self.detector.rejections.items()})
+            | {f'rejected.{k}': v for k, v in self.detector.rejections.items()}
+            | {'missing_steps': self.detector.missing_steps})
         # Stamps against this node's own clock, both ways (issue 20: one old-stamped message reset the LSTM).
         self._node_clock = NodeClock(self)
         self._features_check = CheckedInput('features', stamp_guard(p))
@@ -221,7 +222,8 @@ def main(args: list[str] | None = None) -> int:
     def summary(node: DetectorNode) -> str:
         det = node.detector
         return (f'published {node.published} detections; rejections: {dict(det.rejections)}; '
-                f'input rejections: {dict(node.input_rejections)}; resets: {dict(det.resets)}')
+                f'input rejections: {dict(node.input_rejections)}; resets: {dict(det.resets)}; '
+                f'missing steps: {det.missing_steps}')
 
     return run_node(NODE_NAME, DetectorNode, args=args, spin=spin_node, summary=summary,
                     start_errors=(ArtifactError, DetectorConfigError, InvalidParameterValueException, ValueError),
