@@ -6,7 +6,7 @@ import struct
 
 import pytest
 
-from hdi_detector.nodes.lockstep import Ack, Barrier
+from hdi_detector.nodes.lockstep import Ack, Barrier, Resender
 from hdi_detector.rosio.bag import RecordedMessage
 from hdi_detector.rosio.stamps import header_stamp_ns
 from hdi_detector.system.playback import lockstep_batches
@@ -90,3 +90,31 @@ def test_bag_lockstep_batches_end_on_the_step_in_the_offline_merge_order():
         ('imu/data_raw', 9 * MS), ('/setpoint', 10 * MS), ('mocap/pose', 10 * MS), ('imu/data_raw', 10 * MS)]
     with pytest.raises(ValueError):
         list(lockstep_batches(recs, 0))
+
+
+def test_lacking_names_the_producers_topics_behind_with_the_oldest_stamp_taken():
+    b = Barrier()
+    b.on_ack(_ack('/estimator_node', ins={'/imu/data_raw': 10 * MS, '/mocap/pose': 8 * MS}, outs={'/odom': 10 * MS}))
+    b.on_ack(_ack('/feature_node', ins={'/odom': 0, '/motor_commands': 10 * MS}))
+    b.published('/imu/data_raw', 20 * MS)
+    b.published('/mocap/pose', 8 * MS)
+    b.published('/motor_commands', 20 * MS)
+    # The producer's topics only: /odom is the estimator's to publish, not the simulator's to send again.
+    assert b.lacking() == {'/imu/data_raw': 10 * MS, '/motor_commands': 10 * MS}
+
+
+def test_resender_gives_back_only_what_is_lacking_and_only_after_the_stall():
+    r = Resender(['/imu/data_raw', '/mocap/pose'], resend_after_s=1.0)
+    r.start_batch(100.0)
+    for k in (11, 12, 13):
+        r.keep('/imu/data_raw', k * MS, f'imu{k}')
+    r.keep('/setpoint', 13 * MS, 'reliable: not kept')
+    r.keep('/mocap/pose', 12 * MS, 'mocap12')
+    assert r.due({'/imu/data_raw': 12 * MS}, 100.5) == []            # not stalled long enough yet
+    assert r.due({'/imu/data_raw': 12 * MS}, 101.0) == [('/imu/data_raw', 'imu13')]   # after what it has
+    assert r.due({'/imu/data_raw': 12 * MS}, 101.5) == []            # the next resend a stall later
+    assert r.due({'/imu/data_raw': 10 * MS, '/setpoint': 0}, 102.0) == [
+        ('/imu/data_raw', 'imu11'), ('/imu/data_raw', 'imu12'), ('/imu/data_raw', 'imu13')]
+    assert r.resent == {'/imu/data_raw': 4}
+    r.start_batch(103.0)                                               # a new batch forgets the last one
+    assert r.due({'/imu/data_raw': 0}, 104.0) == []

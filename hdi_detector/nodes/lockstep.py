@@ -1,14 +1,11 @@
 """Lock-step simulation (as PX4 SITL runs lock-step with its simulator): the protocol between sim_node and the
 onboard nodes, so that sim time advances only when the onboard chain has consumed the previous step.
 
-Every node started through :func:`hdi_detector.nodes.node_main.run_node` counts what it publishes per topic
-(:func:`install_publication_counter`; the summary line's ``published`` counts, which the recorder's received
-counts are checked against) and gets a :class:`Participant`. With the node's parameter ``lockstep:=true`` that
-takes part in the lock-step: it records the header stamp of the newest message it has taken on each input topic
-and of the newest it has published on each output topic, and after each burst of work publishes them on
-``/lockstep/ack`` (diagnostic_msgs/DiagnosticStatus: name = node, hardware_id = incarnation, values =
-``i:<topic>`` / ``o:<topic>`` stamps [ns], ``n:<topic>`` output counts, ``m:<topic>`` / ``p:<topic>`` the
-publishers its subscriptions hear / the subscriptions its publishers reach).
+Every node started through :func:`hdi_detector.nodes.node_main.run_node` counts what it publishes per topic (the
+summary line's ``published``) and gets a :class:`Participant`; with ``lockstep:=true`` (also the recorder's) it
+records the newest header stamp taken per input and published per output, and after each burst of work publishes
+them on ``/lockstep/ack`` (diagnostic_msgs/DiagnosticStatus: name = node, hardware_id = incarnation, values =
+``i:`` / ``o:<topic>`` stamps [ns], ``n:`` output counts, ``m:`` / ``p:`` publishers heard / subscriptions reached).
 
 sim_node (``lockstep:=true``) publishes the sensors of one feature step (10 physics steps at 1 kHz for 100 Hz
 features) as a batch, then /clock, and steps on only when :class:`Barrier` says the batch is consumed:
@@ -22,13 +19,15 @@ features) as a batch, then /clock, and steps on only when :class:`Barrier` says 
   (:meth:`Barrier.link_blockers`), so a restarted node gets the first step after it joined, not a later one;
   its /clock subscription counts as such a link (a node that has not heard /clock yet would judge the step's
   stamps against time 0 and refuse them as from the future);
+* a producer publishes a stalled batch's best-effort samples a participant lacks again (:class:`Resender`): the
+  sensor streams are best effort, as on the vehicle, and DDS drops one now and then (after matching, under load);
 * sim_node has received every message the participants say they published to it (gripper/state,
   control/hold_position: the count of messages the participant published, against the DDS sequence number of the
   newest one received, so messages sent before sim_node matched ask nothing; a topic is waited for from its first
   message received on), so a hold or a release enters the physics at the step after the detection that caused it.
 
-A participant that leaves the graph is forgotten; one that comes back (new incarnation) is waited for on what is
-published after it announced itself. The pure logic here (:class:`Ack`, :class:`Barrier`) has no rclpy.
+A participant that leaves the graph is forgotten; a new incarnation is waited for on what is published after it
+announced itself. :class:`Ack`, :class:`Barrier`, :class:`Resender` are pure logic (no rclpy).
 """
 from __future__ import annotations
 
@@ -36,7 +35,7 @@ import os
 import threading
 import time
 import uuid
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -51,6 +50,7 @@ PARAM = 'lockstep'
 REANNOUNCE_S = 1.0
 STEP_S = 0.01        # default sim/bag time per batch: the feature step (100 Hz); sim_node's and bag_player's
 TIMEOUT_S = 20.0     # default wall time a batch may wait for the participants (sim_node, bag_player)
+RESEND_AFTER_S = 1.0  # wall time a batch waits before its producer sends the lacking best-effort samples again
 # Not data-flow links of the lock-step: infrastructure topics every node has.
 _IGNORED_TOPICS = frozenset({'/rosout', '/parameter_events', '/clock', ACK_TOPIC, RESUME_TOPIC, PAUSED_TOPIC})
 
@@ -102,8 +102,7 @@ class Barrier:
         self.restarts = 0
 
     def on_ack(self, ack: Ack) -> bool:
-        """Take a participant's report; True when it is a new participant, a new incarnation of one, or its inputs
-        changed (links to check)."""
+        """Take a participant's report; True when it is new (or a new incarnation) or its inputs changed."""
         old = self.acks.get(ack.node)
         new = old is None or old.incarnation != ack.incarnation
         known = set() if new else set(old.in_stamp_ns)
@@ -122,9 +121,8 @@ class Barrier:
             self.sim_out_stamp_ns[topic] = stamp_ns
 
     def received(self, topic: str, sequence_number: int) -> None:
-        """The simulator received the message of the writer's ``sequence_number`` (MessageInfo's
-        publication_sequence_number: 1, 2, ... per writer) on ``topic``. A lower number than before is a new
-        writer (a restarted participant)."""
+        """The simulator received the writer's message ``sequence_number`` (MessageInfo's, 1, 2, ... per writer;
+        lower than before: a new writer) on ``topic``."""
         self.sim_in_seq[topic] = int(sequence_number)
 
     def forget(self, nodes: Iterable[str]) -> list[str]:
@@ -135,13 +133,10 @@ class Barrier:
         return gone
 
     def link_blockers(self, graph: Callable[[str], tuple[int, int]], own: dict[str, tuple[int, int]]) -> list[str]:
-        """Links not matched on both sides yet: every participant's input subscription must be matched to every
-        publisher of its topic the graph knows, and every output publisher to every subscription; ``graph(topic)``
-        is ``(publishers, subscriptions)`` as the caller's node sees the graph, ``own`` the caller's endpoints:
-        topic -> (its publisher's matched subscriptions or -1, its subscription's matched publishers or -1).
-        Checked before sim time starts and after a participant joins or leaves: a stream that DDS has matched on
-        the reader side only drops what is sent, and the first steps of a (re)joined node would depend on when
-        discovery happened."""
+        """Links not matched on both sides yet (every participant's subscription to every publisher of its topic
+        the graph knows, every output publisher to every subscription; ``graph(topic)`` = (publishers,
+        subscriptions) as the caller sees the graph, ``own`` the caller's endpoints, see :func:`own_endpoints`).
+        A stream matched on the reader side only drops what is sent: checked at the start and after a join/leave."""
         out: list[str] = []
         # The caller's view of the graph must have caught up with the participants' own endpoints first: else a
         # publisher reaching every subscription the caller knows of may still miss a just restarted node's.
@@ -179,14 +174,27 @@ class Barrier:
                 best = s
         return best
 
-    def blockers(self) -> list[str]:
-        """Why the batch is not consumed yet (empty: it is)."""
-        out: list[str] = []
+    def _behind(self) -> Iterator[tuple[str, str, int, int]]:
+        """``(participant, topic, newest stamp it took, newest stamp published to it)`` for every input behind."""
         for name, ack in self.acks.items():
             for topic, have in ack.in_stamp_ns.items():
                 want = self._newest_published(topic, name)
                 if want is not None and have < want and want > self._joined_after.get((name, topic), -1):
-                    out.append(f'{name} has {topic} up to {have * 1e-9:.3f} s of {want * 1e-9:.3f} s')
+                    yield name, topic, have, want
+
+    def lacking(self) -> dict[str, int]:
+        """The producer's topics some participant lacks: topic -> the oldest newest-stamp taken among those that
+        lack it [ns] (what a resend must cover: the samples stamped after it)."""
+        out: dict[str, int] = {}
+        for _name, topic, have, _want in self._behind():
+            if topic in self.sim_out_stamp_ns:
+                out[topic] = min(have, out.get(topic, have))
+        return out
+
+    def blockers(self) -> list[str]:
+        """Why the batch is not consumed yet (empty: it is)."""
+        out = [f'{name} has {topic} up to {have * 1e-9:.3f} s of {want * 1e-9:.3f} s'
+               for name, topic, have, want in self._behind()]
         for topic in self.sim_inputs:
             got = self.sim_in_seq.get(topic)
             if got is None:
@@ -197,14 +205,57 @@ class Barrier:
         return out
 
 
-# Publications of this process per topic (one node per process), counted from before the node is built
-# (install_publication_counter, called by node_main), so a count equals the writer's DDS sequence number, which a
-# receiver sees in MessageInfo: sim_node knows it has everything a participant sent even if it joined late.
+class Resender:
+    """A producer's side of a lost best-effort sample (sim_node, bag_player; pure logic): it keeps the batch's
+    best-effort samples; once the batch has waited ``resend_after_s`` (wall) since it went out or the last resend,
+    :meth:`due` gives back those a participant lacks (:meth:`Barrier.lacking`) to publish again."""
+
+    def __init__(self, topics: Iterable[str], resend_after_s: float = RESEND_AFTER_S) -> None:
+        """``topics``: the producer's best-effort topics (fully qualified)."""
+        self.topics = frozenset(topics)
+        self.resend_after_s = resend_after_s
+        self.resent: dict[str, int] = {}
+        self._batch: dict[str, list[tuple[int, Any]]] = {}
+        self._since: float | None = None
+
+    def start_batch(self, now_s: float) -> None:
+        """A new batch goes out (forget the last one's samples)."""
+        self._batch.clear()
+        self._since = now_s
+
+    def keep(self, topic: str, stamp_ns: int, sample: Any) -> None:
+        """``sample`` (what the publisher takes: the serialised message) went out on ``topic`` in this batch."""
+        if topic in self.topics:
+            self._batch.setdefault(topic, []).append((stamp_ns, sample))
+
+    def due(self, lacking: dict[str, int], now_s: float) -> list[tuple[str, Any]]:
+        """What to publish again now: ``(topic, sample)`` in publication order ([] before ``resend_after_s``)."""
+        if self._since is None or now_s - self._since < self.resend_after_s:
+            return []
+        self._since = now_s
+        out = [(t, sample) for t in sorted(lacking) for stamp, sample in self._batch.get(t, ()) if stamp > lacking[t]]
+        for t, _ in out:
+            self.resent[t] = self.resent.get(t, 0) + 1
+        return out
+
+
+# Publications of this process per topic (one node per process), counted from before the node is built (node_main),
+# so a count equals the writer's DDS sequence number: sim_node knows it has all a participant sent even if late.
 _OUT_COUNT: dict[str, int] = {}
 _OUT_STAMP_NS: dict[str, int] = {}
 _PUB_TOPIC: dict[int, str] = {}
-_STATE = {'version': 0, 'installed': False}
+_STATE: dict[str, Any] = {'version': 0, 'installed': False}
 _LOCK = threading.Lock()   # publishers may be called from a node's I/O thread (gripper)
+
+
+def _count(topic: str, stamp: int | None) -> None:
+    if topic in _IGNORED_TOPICS:
+        return
+    with _LOCK:
+        _OUT_COUNT[topic] = _OUT_COUNT.get(topic, 0) + 1
+        if stamp is not None and stamp > _OUT_STAMP_NS.get(topic, -1):
+            _OUT_STAMP_NS[topic] = stamp
+        _STATE['version'] += 1
 
 
 def install_publication_counter() -> None:
@@ -215,22 +266,28 @@ def install_publication_counter() -> None:
 
     publish = Publisher.publish
 
+    _STATE['publish'] = publish
+
     def counted(self: Any, msg: Any) -> None:
         publish(self, msg)
-        key = id(self)
-        topic = _PUB_TOPIC.get(key)
-        if topic is None:
-            topic = _PUB_TOPIC[key] = self.topic_name
-        if topic in _IGNORED_TOPICS:
-            return
-        with _LOCK:
-            _OUT_COUNT[topic] = _OUT_COUNT.get(topic, 0) + 1
-            stamp = msg_stamp_ns(msg)
-            if stamp is not None and stamp > _OUT_STAMP_NS.get(topic, -1):
-                _OUT_STAMP_NS[topic] = stamp
-            _STATE['version'] += 1
+        _count(_PUB_TOPIC.get(id(self)) or _PUB_TOPIC.setdefault(id(self), self.topic_name), msg_stamp_ns(msg))
     Publisher.publish = counted
     _STATE['installed'] = True
+
+
+def publish_serialised(pub: Any, msg: Any, data: bytes) -> None:
+    """Publish ``msg`` as its serialised form ``data`` (serialised once, also for a bag), counted as ``msg``."""
+    publish_again(pub, data)
+    if _STATE['installed']:
+        # rclpy's topic_name property costs more than the count: looked up once per publisher
+        _count(_PUB_TOPIC.get(id(pub)) or _PUB_TOPIC.setdefault(id(pub), pub.topic_name), msg_stamp_ns(msg))
+
+
+def publish_again(pub: Any, sample: Any) -> None:
+    """Publish ``sample`` (a message, or its serialised bytes) on ``pub`` once more without counting it: the
+    counts are messages, a resend is a copy (a producer's own bag, wrapping ``pub.publish``, keeps one too)."""
+    from rclpy.publisher import Publisher
+    _STATE.get('publish', Publisher.publish)(pub, sample)
 
 
 def reset_publication_counts() -> None:
@@ -264,10 +321,12 @@ class ParticipantParams:
 class Participant:
     """A node's side: with ``lockstep:=true`` records what it takes and publishes acks."""
 
-    def __init__(self, node: Any, publish_acks: bool | None = None) -> None:
+    def __init__(self, node: Any, publish_acks: bool | None = None, ungated: Iterable[str] = ()) -> None:
         """Attach to ``node`` (after it created its endpoints). ``publish_acks`` None: the ``lockstep``
-        parameter decides (declared here when the node has not declared it itself)."""
+        parameter decides (declared here when the node has not declared it itself). ``ungated``: input topics
+        the lock-step does not wait on for this node."""
         self.node = node
+        self._ungated = frozenset(ungated)
         self.in_stamp_ns: dict[str, int] = {}
         self._in_version = 0
         self._acked_version = -1
@@ -295,7 +354,7 @@ class Participant:
         """The node's data subscriptions now (a node may create and destroy some while it runs: sysid_node), each
         recording what it takes."""
         subs = [(sub.topic_name, sub) for sub in self.node.subscriptions]
-        subs = [(t, sub) for t, sub in subs if t not in _IGNORED_TOPICS]
+        subs = [(t, sub) for t, sub in subs if t not in _IGNORED_TOPICS and t not in self._ungated]
         for topic, sub in subs:
             if not getattr(sub.callback, '_lockstep_noted', False):
                 self._wrap_subscription(topic, sub)
@@ -315,7 +374,10 @@ class Participant:
 
     def note_in(self, topic: str, msg: Any) -> None:
         """A message on ``topic`` is being handled."""
-        s = msg_stamp_ns(msg)
+        self.note_stamp(topic, msg_stamp_ns(msg))
+
+    def note_stamp(self, topic: str, s: int | None) -> None:
+        """A message stamped ``s`` (None: no header) on ``topic`` is being handled (a raw reader's form)."""
         with _LOCK:
             if s is not None and s > self.in_stamp_ns.get(topic, -1):
                 self.in_stamp_ns[topic] = s
@@ -330,8 +392,7 @@ class Participant:
         """The current report."""
         inputs = self._inputs()
         matched = {t: sub.get_publisher_count() for t, sub in inputs}
-        # The node clock is a link too: a (re)started node whose /clock is not matched yet judges the first
-        # steps against time 0 and refuses them as future-stamped.
+        # The node clock is a link too (unmatched, a restarted node refuses the first steps as future-stamped).
         matched.update((sub.topic_name, sub.get_publisher_count()) for sub in self.node.subscriptions
                        if sub.topic_name == CLOCK_TOPIC)
         reaches = {pub.topic_name: pub.get_subscription_count() for pub in self.node.publishers
@@ -339,16 +400,15 @@ class Participant:
         with _LOCK:
             # Every current input (-1: nothing taken yet, so sim_node waits for it from its first step on).
             taken = {t: self.in_stamp_ns.get(t, -1) for t, _ in inputs}
-            # The counters are per process: report only the topics this node publishes (a process holding
-            # other nodes, e.g. a test's, must not make sim_node wait for what those published).
+            # The counters are per process: only this node's topics (a test's process may hold other nodes).
             own = {pub.topic_name for pub in self.node.publishers}
             return Ack(self.name, self.incarnation, taken,
                        {t: s for t, s in _OUT_STAMP_NS.items() if t in own},
                        {t: n for t, n in _OUT_COUNT.items() if n and t in own}, matched, reaches)
 
     def flush(self, force: bool = False) -> None:
-        """Publish an ack when something changed, or ``force``, or ``REANNOUNCE_S`` after the last one (a
-        participant that joined before sim_node is found even where DDS did not replay the transient-local ack)."""
+        """Publish an ack when something changed, or ``force``, or ``REANNOUNCE_S`` after the last one (found by a
+        late sim_node even where DDS did not replay the transient-local ack)."""
         if not self.enabled:
             return
         now = time.monotonic()
@@ -374,16 +434,14 @@ def take_hook(sub: Any) -> Callable[[Any], None] | None:
 
 
 def ack_type() -> type:
-    """The ack's message type (diagnostic_msgs/DiagnosticStatus: no message of the project's own needed)."""
+    """The ack's message type (diagnostic_msgs/DiagnosticStatus)."""
     from diagnostic_msgs.msg import DiagnosticStatus
     return DiagnosticStatus
 
 
 def ack_qos(reader: bool = False) -> Any:
-    """Reliable, transient local: sim_node (or the test harness) joining after a participant announced itself
-    still gets its ack. A writer keeps only its newest ack (depth 1: only that matters); a reader's queue is
-    shared by every writer of the unkeyed topic, so it must be deep (depth 1 there loses one participant's ack
-    when another's arrives at the same moment)."""
+    """Reliable, transient local (a late sim_node still gets each ack). A writer keeps its newest ack only; a
+    reader's queue is shared by every writer of the unkeyed topic, so it is deep (depth 1 loses simultaneous acks)."""
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     return QoSProfile(depth=100 if reader else 1, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)

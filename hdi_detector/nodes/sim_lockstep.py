@@ -11,6 +11,7 @@ from std_msgs.msg import Float64
 
 from hdi_detector.nodes import lockstep
 from hdi_detector.nodes.sim_params import SimNodeParams
+from hdi_detector.rosio.topics import BEST_EFFORT_TOPICS
 
 EXIT_LOCKSTEP_TIMEOUT = 3
 LOCKSTEP_GRAPH_CHECK_S = 0.1   # wall period of the "has a participant left?" check while a batch waits
@@ -31,11 +32,13 @@ class LockstepStepping:
     def _init_lockstep(self, inputs: list) -> None:
         """Barrier and lock-step state; ``inputs``: sim_node's subscriptions the participants publish to."""
         self._barrier = lockstep.Barrier(sub.topic_name for sub in inputs)
+        self._resender = lockstep.Resender(pub.topic_name for pub in self.publishers
+                                           if pub.topic_name.lstrip('/') in BEST_EFFORT_TOPICS)
         if self.lockstep:
             for sub in inputs:   # count what arrives (the participants say what they sent), then try to step on
                 sub.callback = self._counted(sub.topic_name, sub.callback)
-            self.create_subscription(lockstep.ack_type(), lockstep.ACK_TOPIC, self._on_ack,
-                                     lockstep.ack_qos(reader=True))
+            self._ack_sub = self.create_subscription(lockstep.ack_type(), lockstep.ACK_TOPIC, self._on_ack,
+                                                     lockstep.ack_qos(reader=True))
             self.create_subscription(Float64, lockstep.RESUME_TOPIC, self._on_resume, lockstep.resume_qos())
             self._pub_paused = self.create_publisher(Float64, lockstep.PAUSED_TOPIC, lockstep.resume_qos())
 
@@ -53,6 +56,7 @@ class LockstepStepping:
         self.lockstep_wait_s = 0.0
         self.lockstep_left: list[str] = []
         self._ls_stats_wait = 0.0
+        self._batch_out: list | None = None   # (publisher, message, serialised) of the batch being stepped
 
     def _counted(self, topic: str, callback):
         def counted(msg, info) -> None:
@@ -62,6 +66,18 @@ class LockstepStepping:
         return counted
 
     def _on_ack(self, msg) -> None:
+        # Take every queued ack in this one callback (a participant's newest supersedes its older ones), so the
+        # barrier is judged once per burst, not once per executor turn (an executor turn per ack cost sim_node
+        # more CPU than its physics).
+        sub = self._ack_sub
+        while msg is not None:
+            self._take_ack(msg)
+            with sub.handle:
+                got = sub.handle.take_message(sub.msg_type, sub.raw)
+            msg = got[0] if got is not None else None
+        self._advance()
+
+    def _take_ack(self, msg) -> None:
         try:
             ack = lockstep.ack_from_msg(msg)
         except ValueError as exc:
@@ -73,7 +89,6 @@ class LockstepStepping:
             if not known:
                 self.get_logger().info(f'lock-step participant {ack.node} ({ack.incarnation}) at '
                                        f't={self.sim.t_s:.3f} s')
-        self._advance()
 
     def _on_resume(self, msg: Float64) -> None:
         if msg.data > self._ls_resumed_to:
@@ -134,6 +149,7 @@ class LockstepStepping:
                     if blockers:
                         if waited > self.lockstep_timeout_s:
                             self._lockstep_fail(f'batch not consumed: {blockers}')
+                        self._resend(now, blockers)
                         return
                 self.lockstep_wait_s += now - self._ls_pending_since
                 self._ls_pending_since = None
@@ -162,6 +178,16 @@ class LockstepStepping:
             self._ls_pending_since = now
         self._stats(now)
 
+    def _resend(self, now: float, blockers: list[str]) -> None:
+        """A batch stalled on a best-effort sample a participant lacks: publish the samples again."""
+        again = self._resender.due(self._barrier.lacking(), now)
+        pubs = {pub.topic_name: pub for pub in self.publishers}
+        for topic, data in again:
+            lockstep.publish_again(pubs[topic], data)
+        if again:
+            self.get_logger().warning(f'lock-step: resent {len(again)} sample(s) at t={self.sim.t_s:.3f} s: '
+                                      f'{blockers}')
+
     def _links_matched(self, now: float) -> bool:
         """After a participant joined or left: every link among the participants and sim_node matched both ways."""
         blockers = self._barrier.link_blockers(lockstep.graph_counts(self), lockstep.own_endpoints(self))
@@ -183,15 +209,26 @@ class LockstepStepping:
         n = max(1, int(round(self.lockstep_step_s / sim.dt_s)))
         # The batch ends with the sensors stamped on a feature-step boundary (k = 0, n, 2n, ...): the IMU sample
         # that closes that step is in it, so its detection comes back before the next batch.
+        self._resender.start_batch(time.monotonic())
+        # The batch's publications wait until its physics is done (nothing the chain sends can enter it before),
+        # then go out in one burst, in order, before /clock: the chain wakes once per batch, not once per sample.
+        self._batch_out = []
         self._run_to(-(-sim.k // n) * n + 1)
         self.lockstep_batches += 1
+
+    def _flush_batch(self) -> None:
+        """Publish the batch's messages held by the publishers' wrappers (sim_node._record_publications)."""
+        out, self._batch_out = self._batch_out, None
+        for pub, msg, data in out or ():
+            lockstep.publish_serialised(pub, msg, data)
 
     def summary(self) -> str:
         """The summary line logged on the way out."""
         text = f't={self.sim.t_s:.3f} s, {self.sim.k} physics steps, rejected {self.rejected}'
         if self.lockstep:
             text += (f'; lock-step: {self.lockstep_batches} batches, {self.lockstep_wait_s:.1f} s of wall time '
-                     f'waiting for the participants, left {self.lockstep_left}, restarts {self._barrier.restarts}')
+                     f'waiting for the participants, left {self.lockstep_left}, restarts {self._barrier.restarts}, '
+                     f'resent {self._resender.resent}')
         else:
             text += f'; dropped steps {self.steps_dropped}'
         return text

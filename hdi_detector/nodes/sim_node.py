@@ -59,11 +59,12 @@ from sensor_msgs.msg import Imu
 from std_msgs.msg import Bool
 
 from hdi_detector.interactions import Interaction
+from hdi_detector.nodes.lockstep import publish_serialised
 from hdi_detector.nodes.node_main import run_node
 from hdi_detector.nodes.parameters import declare_parameters
 from hdi_detector.nodes.sim_lockstep import LockstepStepping
 from hdi_detector.nodes.sim_params import SimGainParams, SimNodeParams, outage_window, subscriber_counts
-from hdi_detector.rosio.stamps import set_stamp, stamp_ns
+from hdi_detector.rosio.stamps import msg_stamp_ns, set_stamp, stamp_ns
 from hdi_detector.sim import messages as sm
 from hdi_detector.sim.config import ConfigError
 from hdi_detector.sim.scenario import load_scenario
@@ -77,6 +78,7 @@ EXIT_BAD_CONFIG = 1
 STATS_PERIOD_S = 10.0
 LOG_THROTTLE_S = 2.0
 CLOCK_EVERY_STEPS = 10  # /clock at least every 10 physics steps (10 ms of sim time) within a tick
+LOCKSTEP_TICK_S = 0.01  # lock-step: the wall period of the timer (start, pace, resend, timeout checks)
 
 
 
@@ -133,7 +135,7 @@ class SimNode(LockstepStepping, Node):
         self.add_on_set_parameters_callback(self._on_set_z_gains)
         self._init_lockstep(inputs)
 
-        self._bag = self._open_bag(self._bag_path) if self._bag_path else None
+        self._bag = self._record_publications(self._bag_path)
 
         # Messages reused every step: constant fields set once (sim.messages: the mapping sim.bag writes too).
         gyro_var, accel_var = self.sim.platform.imu.variances()   # per axis: noise + vibration (the profile's)
@@ -158,7 +160,10 @@ class SimNode(LockstepStepping, Node):
         self._stats_wall = self._t0_wall
         self._stats_cpu = time.process_time()
         self._stats_sim = 0.0
-        self._timer = self.create_timer(self.clock_period_s, self._tick_lockstep if self.lockstep else self._tick,
+        # Lock-step steps on the participants' acks; the timer only starts, paces, resends and times out (each
+        # tick an executor turn judging the barrier: at the 2 ms clock period they cost more than the physics).
+        period_s = max(self.clock_period_s, LOCKSTEP_TICK_S) if self.lockstep else self.clock_period_s
+        self._timer = self.create_timer(period_s, self._tick_lockstep if self.lockstep else self._tick,
                                         clock=self._wall)
 
     # ----------------------------------------------------------------- inputs
@@ -337,6 +342,8 @@ class SimNode(LockstepStepping, Node):
                 # consumers' clock by the whole tick and their stamp checks (issue 20) reject it as future.
                 clock_due_k = sim.k + CLOCK_EVERY_STEPS
                 self._publish_clock()
+        if self._batch_out is not None:
+            self._flush_batch()
         self._publish_clock()
 
     def _stats(self, now: float) -> None:
@@ -362,26 +369,40 @@ class SimNode(LockstepStepping, Node):
             self.get_logger().info(f'scenario ended at t={self.sim.t_s:.3f} s; shutting down')
         raise SystemExit(0)
 
-    def _open_bag(self, path: str):
-        """A BagWriter recording every publication of this node (its publishers' publish wrapped)."""
+    def _record_publications(self, path: str):
+        """Wrap the data publishers' publish: every message into a bag of this node's own (``path``; returns its
+        BagWriter, None without a path) and, in lock-step, the best-effort samples of the batch into the resender."""
         from rclpy.serialization import serialize_message
 
-        from hdi_detector.rosio.bag import BagWriter
-
-        writer = BagWriter(path)
-        writer.open()
+        writer = None
+        if path:
+            from hdi_detector.rosio.bag import BagWriter
+            writer = BagWriter(path)
+            writer.open()
+        resender = self._resender if self.lockstep else None
         for pub in list(self.publishers):
             topic = pub.topic_name
             if topic in ('/rosout', '/parameter_events', '/clock') or topic.startswith('/lockstep/'):
                 continue
+            keep = resender.keep if resender is not None and topic in resender.topics else None
+            if writer is None and keep is None:
+                continue
             cls = pub.msg_type
             msgtype = f'{cls.__module__.split(".")[0]}/msg/{cls.__name__}'
-            writer.add_topic(topic, msgtype)
-            publish, write, sim = pub.publish, writer.write, self.sim
+            if writer is not None:
+                writer.add_topic(topic, msgtype)
+            write = writer.write if writer is not None else None
 
-            def recorded(msg, publish=publish, write=write, topic=topic, msgtype=msgtype, sim=sim) -> None:
-                publish(msg)
-                write(topic, msgtype, serialize_message(msg), stamp_ns(sim.t_s))
+            def recorded(msg, pub=pub, write=write, keep=keep, topic=topic, msgtype=msgtype, sim=self.sim) -> None:
+                data = serialize_message(msg)   # once for all: DDS (published raw), the bag, the resender
+                if write is not None:
+                    write(topic, msgtype, data, stamp_ns(sim.t_s))
+                if keep is not None:
+                    keep(topic, msg_stamp_ns(msg), data)
+                if self._batch_out is not None:
+                    self._batch_out.append((pub, msg, data))   # lock-step: the batch goes out after its physics
+                else:
+                    publish_serialised(pub, msg, data)
             pub.publish = recorded
         return writer
 

@@ -31,8 +31,6 @@ from hdi_detector.rosio.topics import BEST_EFFORT_TOPICS
 
 EXIT_LOCKSTEP_TIMEOUT = 3
 
-RESEND_AFTER_S = 2.0   # lock-step: a batch not consumed this long has lost a best-effort sample
-
 
 class LockstepTimeout(RuntimeError):
     """A lock-step batch was not consumed in time."""
@@ -73,8 +71,7 @@ class BagPlayer(Node):
         self._pubs: dict[str, object] = {}
         self._clock_pub = self.create_publisher(Clock, '/clock', 10) if self.publish_clock else None
         self.published = 0
-        self.resent = 0            # lock-step: samples sent again after a stall (best-effort loss)
-        self._stalled_since: float | None = None
+        self.resender: ls.Resender | None = None   # lock-step: samples sent again after a stall (best-effort loss)
 
     def publisher_for(self, topic: str, msgtype: str):
         """Create (once) the publisher of a replayed topic, deep queue for bursts; best effort where the live
@@ -155,40 +152,36 @@ class BagPlayer(Node):
             time.sleep(self.start_delay_s)
             step_ns = int(round(self.params.lockstep_step_s * 1e9))
             clock = Clock()
+            self.resender = resender = ls.Resender('/' + t for t in BEST_EFFORT_TOPICS)
             for boundary_ns, batch in lockstep_batches(messages, step_ns):
+                resender.start_batch(time.monotonic())
                 for rec in batch:
+                    topic, stamp = '/' + rec.topic.lstrip('/'), header_stamp_ns(rec.data)
                     self.publisher_for(rec.topic, rec.msgtype).publish(rec.data)
-                    barrier.published('/' + rec.topic.lstrip('/'), header_stamp_ns(rec.data))
+                    barrier.published(topic, stamp)
+                    resender.keep(topic, stamp, rec.data)
                     self.published += 1
                 if self._clock_pub is not None:
                     set_time_ns(clock.clock, boundary_ns)
                     self._clock_pub.publish(clock)
-                wait(lambda: self._consumed_or_resent(barrier, batch),
+                wait(lambda: self._consumed_or_resent(barrier, resender),
                      lambda: f'batch at {boundary_ns * 1e-9:.3f} s not consumed: {barrier.blockers()}')
         finally:
             executor.remove_node(self)
             executor.shutdown()
         return self.published
 
-    def _consumed_or_resent(self, barrier, batch) -> bool:
-        """True once the batch is consumed. The sensor topics are best effort: a sample DDS dropped right after
-        matching would hold the lock-step for ever, so after RESEND_AFTER_S without progress the samples of the
-        batch on the topics a participant still lacks are sent again (counted and logged; a duplicate stamp is
-        refused, counted, by the node that did get the first copy)."""
+    def _consumed_or_resent(self, barrier: ls.Barrier, resender: ls.Resender) -> bool:
+        """True once the batch is consumed; else publish again what :class:`lockstep.Resender` says is due."""
         blockers = barrier.blockers()
         if not blockers:
-            self._stalled_since = None
             return True
-        now = time.monotonic()
-        if self._stalled_since is None:
-            self._stalled_since = now
-        elif now - self._stalled_since >= RESEND_AFTER_S:
-            self._stalled_since = now
-            lacking = [rec for rec in batch if any(f" has /{rec.topic.lstrip('/')} up to" in b for b in blockers)]
-            for rec in lacking:
-                self.publisher_for(rec.topic, rec.msgtype).publish(rec.data)
-            self.resent += len(lacking)
-            self.get_logger().warning(f'lock-step: resent {len(lacking)} sample(s) of a stalled batch: {blockers}')
+        again = resender.due(barrier.lacking(), time.monotonic())
+        pubs = {'/' + t.lstrip('/'): pub for t, pub in self._pubs.items()}
+        for topic, data in again:
+            pubs[topic].publish(data)
+        if again:
+            self.get_logger().warning(f'lock-step: resent {len(again)} sample(s) of a stalled batch: {blockers}')
         return False
 
 
@@ -201,7 +194,7 @@ def main(args: list[str] | None = None) -> int:
         node = BagPlayer()
         count = node.play()
         node.get_logger().info(f'played {count} messages from {node.bag} at rate {node.rate}'
-                               + (f'; resent {node.resent} after lock-step stalls' if node.params.lockstep else ''))
+                               + (f'; resent {node.resender.resent} after lock-step stalls' if node.resender else ''))
         time.sleep(0.2)  # let the last messages leave before the publishers go away
     except BagError as err:
         (node.get_logger().error(str(err)) if node else print(err, file=sys.stderr))

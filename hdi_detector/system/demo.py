@@ -52,7 +52,7 @@ def run_flight(out_dir: Path, platform: str, scenario: str, real_time_factor: fl
                domain_id: int | None = None, overrides: dict | None = None, wall_timeout_s: float = 300.0,
                progress: bool = True, extra_nodes: tuple[str, ...] = (),
                actions: Sequence[tuple[float, Callable[[ProcessGroup, Node], object]]] = (),
-               lockstep: bool = False) -> dict:
+               lockstep: bool = False, end_s: float | None = None) -> dict:
     """Fly one scenario through the real node graph, record it, and return the summary dict.
 
     Used by the demo and by the system tests. ``overrides`` maps node names to parameter dicts.
@@ -63,11 +63,12 @@ def run_flight(out_dir: Path, platform: str, scenario: str, real_time_factor: fl
     flight's outcome does not depend on the machine's load; ``real_time_factor`` is then the fastest pace. Sim
     time holds at each action's instant until the action has run (and a node it restarted has announced itself),
     and at the scenario's end. The summary's ``messages`` compares what the recorder received per topic with
-    what the nodes published (their ``published`` summary lines).
+    what the nodes published (their ``published`` summary lines). ``end_s``: end the flight at this sim time,
+    before the scenario's end (lock-step: sim time holds there; a test flies only as long as it asserts on).
     """
     enforce_loopback()
     out_dir.mkdir(parents=True, exist_ok=True)
-    duration_s = scenario_duration_s(scenario)
+    duration_s = scenario_duration_s(scenario) if end_s is None else min(float(end_s), scenario_duration_s(scenario))
     overrides = {k: dict(v) if isinstance(v, dict) else v for k, v in (overrides or {}).items()}
     servo_link = out_dir / 'ax12'
     overrides.setdefault('gripper_node', {}).setdefault('port', str(servo_link))
@@ -80,7 +81,9 @@ def run_flight(out_dir: Path, platform: str, scenario: str, real_time_factor: fl
     if lockstep:
         for name in participants:
             overrides.setdefault(name, {})['lockstep'] = True
-        overrides['sim_node'] = {'lockstep': True, 'lockstep_participants': ['/' + n for n in participants],
+        # The recorder takes part too: a pause (an action) comes only once the record has the step before it.
+        overrides['sim_node'] = {'lockstep': True,
+                                 'lockstep_participants': ['/' + n for n in participants + ('recorder',)],
                                  'pause_at_s': sorted({float(t) for t, _ in actions} | {duration_s}),
                                  **overrides.get('sim_node', {})}
     group = ProcessGroup(out_dir / 'logs', domain_id)
@@ -138,7 +141,7 @@ def run_flight(out_dir: Path, platform: str, scenario: str, real_time_factor: fl
             'bag': str(onboard_bag), 'use_sim_time': True,
             'topics': [t for t in FLIGHT_RECORD_TOPICS if t not in sim_topics],
             'wait_for_publishers': list(ONBOARD_OUTPUTS) + [t for n in extra_nodes for t in EXTRA_OUTPUTS.get(n, ())],
-            'ready_file': str(recorder_ready)}))
+            'ready_file': str(recorder_ready), 'lockstep': lockstep}))
         servo, sim = sim_specs(platform, scenario, real_time_factor, servo_link, overrides, SENSOR_SUBSCRIBERS)
         group.start(servo)
         if not wait_for(servo_link.exists, 15.0):

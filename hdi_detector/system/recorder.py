@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import signal
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,13 +25,24 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
 from hdi_detector.rosio.bag import BagError, BagWriter
-from hdi_detector.rosio.stamps import time_ns
+from hdi_detector.nodes.lockstep import Participant
+from hdi_detector.rosio.stamps import header_stamp_ns, time_ns
 from hdi_detector.nodes.parameters import param
 from hdi_detector.system.playback import message_class
 from hdi_detector.rosio.topics import ALL_TOPICS, BEST_EFFORT_TOPICS, LATCHED_TOPICS
 
 DEFAULT_QUEUE_DEPTH = 20000
+# Lock-step: recorded, but not waited for per step. The gripper's state follows the servo's read-backs (hardware in
+# the loop, wall time; sent from before sim time starts, so a stamp the recorder was never sent could hold the
+# first step), and sim_node already waits for it by sequence number; control/hold_position has no stamp.
+LOCKSTEP_UNGATED = ('/gripper/state', '/control/hold_position')
 WAIT_TIMEOUT_NS = 50_000_000
+
+
+def _has_header(cls: type) -> bool:
+    """True when the message type's first field is a std_msgs/Header (its raw form then starts with the stamp)."""
+    fields = cls.get_fields_and_field_types()
+    return bool(fields) and next(iter(fields.items())) == ('header', 'std_msgs/Header')
 
 
 def record_qos(topic: str, depth: int = DEFAULT_QUEUE_DEPTH) -> QoSProfile:
@@ -59,6 +71,9 @@ class BagRecorder:
         self.before_match = {t: 0 for t in self.topics}
         self._subs: dict[str, object] = {}
         self.clock_ns: int | None = None   # the newest /clock, when the caller tracks it (see take_all)
+        # Lock-step (a participant): what was taken, per topic, by header stamp (None: a type without a header).
+        self.on_take: Callable[[str, int | None], None] | None = None
+        self._stamped = {t for t, ty in self.topics.items() if _has_header(message_class(ty))}
         for topic, msgtype in self.topics.items():
             self.writer.add_topic('/' + topic, msgtype)
             self._subs[topic] = node.create_subscription(
@@ -73,6 +88,8 @@ class BagRecorder:
         def write(data: bytes) -> None:
             self.writer.write(name, msgtype, data, self._now_ns())
             self.counts[topic] += 1
+            if self.on_take is not None:   # an executor turn took it (see take_all)
+                self.on_take(name, header_stamp_ns(data) if topic in self._stamped else None)
         return write
 
     @property
@@ -94,6 +111,8 @@ class BagRecorder:
                         break
                     write(name, msgtype, got[0], self._now_ns())
                     self._sequence(topic, got[1].get('publication_sequence_number'))
+                    if self.on_take is not None:
+                        self.on_take(name, header_stamp_ns(got[0]) if topic in self._stamped else None)
                     k += 1
             self.counts[topic] += k
             n += k
@@ -126,9 +145,12 @@ class BagRecorder:
 
 
 def record_until_stopped(node: Node, recorder: BagRecorder, stop: dict, use_sim_time: bool,
-                         ready: tuple[list[str], str] | None = None, drain_s: float = 0.5) -> None:
+                         ready: tuple[list[str], str] | None = None, drain_s: float = 0.5,
+                         participant: Participant | None = None) -> None:
     """Record until ``stop['flag']`` is set, then drain: take what is queued until ``drain_s`` passes with
-    nothing new. ``ready = (topics, file)``: write ``file`` once those topics have matched publishers."""
+    nothing new. ``ready = (topics, file)``: write ``file`` once those topics have matched publishers.
+    ``participant`` (lock-step): acks what was taken after each pass, so sim time steps on, and a harness acts
+    at a pause (stops a node), only once the record has the outputs of the step before."""
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
     from rosgraph_msgs.msg import Clock
@@ -162,6 +184,8 @@ def record_until_stopped(node: Node, recorder: BagRecorder, stop: dict, use_sim_
                 wait_set.wait(WAIT_TIMEOUT_NS)
             take_clock()
             got = recorder.take_all()
+            if participant is not None:
+                participant.flush()
             if ready is not None and not recorder.unmatched(ready[0]):
                 Path(ready[1]).write_text('ready\n')
                 node.get_logger().info(f'recording; publishers matched on {ready[0]}')
@@ -236,8 +260,13 @@ def main(args: list[str] | None = None) -> int:
         rclpy.try_shutdown()
         return 2
     use_sim_time = bool(node.get_parameter('use_sim_time').value)
+    # Declares 'lockstep'; with lockstep:=true the recorder takes part, on the chain's outputs of each step.
+    participant = Participant(node, ungated=LOCKSTEP_UNGATED)
+    if participant.enabled:
+        recorder.on_take = participant.note_stamp
     try:
-        record_until_stopped(node, recorder, stop, use_sim_time, (wait_for, ready_file) if ready_file else None)
+        record_until_stopped(node, recorder, stop, use_sim_time, (wait_for, ready_file) if ready_file else None,
+                             participant=participant if participant.enabled else None)
     finally:
         recorder.close()
         node.get_logger().info(f'recorded {sum(recorder.counts.values())} messages to {bag}: received '
