@@ -1,8 +1,10 @@
 """Test-session setup: DDS on loopback only, and a ROS domain of this session's own."""
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
+import threading
 from pathlib import Path
 
 import pytest
@@ -63,6 +65,23 @@ def private_domain():
             lock.close()
         del _DOMAIN_LOCKS[held:]
 os.environ['ROS_DOMAIN_ID'] = str(TEST_DOMAIN_ID)
+
+
+@contextlib.contextmanager
+def own_domain():
+    """A ROS domain of its own (flocked like TEST_DOMAIN_ID) while the block runs: for a lock-step flight flown
+    beside another one (test/flight_pool.py); thread-safe."""
+    with _CLAIM_LOCK:
+        held = len(_DOMAIN_LOCKS)
+        domain = _claim_domain_id(skip={TEST_DOMAIN_ID})
+        lock = _DOMAIN_LOCKS.pop(held)
+    try:
+        yield domain
+    finally:
+        lock.close()
+
+
+_CLAIM_LOCK = threading.Lock()
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 # CI and the developers' machines put shared/ beside the clone; HDI_SHARED points elsewhere.

@@ -6,9 +6,10 @@ study's family; the shipped model saw 1.12 and 1.3 to 1.7 kg), motors 1.4 x slow
 vertical drag and 1.15 x its thrust per z command. sysid_node runs MRFT from about 1.5 s, hands the tuned kp/kd
 to sim_node (vehicle_gains 'sim'), computes the force-equivalent z-error factor with them and the hover-relative
 motor scale ('force+hover', the normalisation bench_invariance favours) and sets both on feature_node; the 4 N
-pull at 22 s then hands the payload over (the payload_sysid_pull scenario with its pull 5 s later: a loaded
-2-core machine stretches the run and the identification to 15 s of sim time). The detector is the shipped model
-(trained on qdrone and qdrone_payload).
+pull at 22 s then hands the payload over (the payload_sysid_pull scenario with its pull 5 s later, from when the
+flight ran in real time and a loaded machine stretched the identification to 15 s of sim time). The flight runs
+in lock-step (issue 17, as test_system_flights), so its outcome does not depend on the machine's load. The
+detector is the shipped model (trained on qdrone and qdrone_payload).
 """
 from __future__ import annotations
 
@@ -26,7 +27,7 @@ from hdi_detector.system.timeline import build_timeline, handover_verdict
 
 pytestmark = pytest.mark.slow
 
-REAL_TIME_FACTOR = 0.5
+REAL_TIME_FACTOR = 2.0   # lock-step (issue 17): the fastest pace; the chain sets it
 HOVER_T = 0.5520   # qdrone's hover command, sqrt(1.12 g / 36)
 PROFILES = Path(__file__).resolve().parents[1] / 'hdi_detector' / 'sim' / 'profiles'
 SCENARIOS = PROFILES.parent / 'scenarios'
@@ -67,7 +68,8 @@ def test_unseen_platform_identifies_flies_tuned_gains_normalises_and_hands_over(
     replies = []
     scenario = str(late_pull_scenario(tmp_path / 'sysid_late_pull.yaml'))
     summary = run_flight(tmp_path / 'flight', 'qdrone_payload', scenario, REAL_TIME_FACTOR,
-                         domain_id=TEST_DOMAIN_ID, progress=False, extra_nodes=('sysid_node',),
+                         domain_id=TEST_DOMAIN_ID, progress=False, extra_nodes=('sysid_node',), lockstep=True,
+                         wall_timeout_s=900.0,
                          overrides={'sim_node': {'platform': str(profile)},
                                     # Until it is normalised the unseen platform looks like a pull to the
                                     # detector (its hover motor command is 0.74, the model saw 0.55 to 0.66):
@@ -82,7 +84,8 @@ def test_unseen_platform_identifies_flies_tuned_gains_normalises_and_hands_over(
                                                    'trained_k_eq': trained.k_eq, 'trained_kp': trained.kp,
                                                    'trained_kd': trained.kd, 'trained_t_s': trained.t_s,
                                                    'trained_mass_kg': trained.mass_kg}},
-                         actions=[(t, start_action(replies)) for t in (1.5, 2.0, 2.5, 3.0)])
+                         actions=[(t, start_action(replies)) for t in (1.5, 2.0, 2.5, 3.0)],
+                         end_s=PULL_S + 1.5)   # the release is due within 0.5 s of the pull's onset
     data = read_bag(summary['bag'])
     tl = build_timeline(data)
     assert any(r.success for r in replies), replies
@@ -98,8 +101,8 @@ def test_unseen_platform_identifies_flies_tuned_gains_normalises_and_hands_over(
     expected = force_equivalent_g(trained, PlatformParams(r.k_eq, r.kp, r.kd, r.t1_s, mass_kg=plat.total_mass_kg))
     assert abs(r.normalisation_g / expected - 1) < 1e-6, r.message
     # The factor is in the features after the run and before the pull. How long identification + normalisation
-    # took (the issue's 15 s target) is printed, not asserted: on a loaded machine the nodes' sim clocks lag and
-    # it stretches (12.6 s and 15.3 s of flight measured at load averages 9 and 18 on 2 cores).
+    # took (the issue's 15 s target) is printed, not asserted (in real time, before lock-step, a loaded machine
+    # stretched it: 12.6 s and 15.3 s of flight at load averages 9 and 18 on 2 cores).
     feats = data['features']
     g = np.asarray(feats['normalisation_g'])
     changed = feats.stamp_s[np.flatnonzero(g != 1.0)]

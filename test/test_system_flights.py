@@ -16,23 +16,27 @@ import numpy as np
 import pytest
 
 from conftest import TEST_DOMAIN_ID
+from flight_pool import FlightPool
 from hdi_detector.rosio.bag import read_bag
 from hdi_detector.interactions import Interaction
 from hdi_detector.system.demo import run_flight
 from hdi_detector.system.timeline import build_timeline, handover_verdict
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]   # a flight waits for its turn in the pool
 
 GRIPPER_FAULT = 5
 
 
 REAL_TIME_FACTOR = 2.0   # the fastest lock-step pace
 FEATURE_STEP_S = 0.01
+# demo_handover's pull is 8.5 to 10.0 s: a flight asserting on the handover ends 0.5 s after it (the scenario's last
+# 3 s hold nothing to assert on; after the release only a reload could open the gripper again).
+HANDOVER_END_S = 10.5
 MAX_STATE_AGE_S = 0.05   # feature_node's default
 
 
-def fly(tmp_path, scenario, platform='qdrone_payload', **kwargs):
-    summary = run_flight(tmp_path / scenario, platform, scenario, REAL_TIME_FACTOR, domain_id=TEST_DOMAIN_ID,
+def fly(tmp_path, scenario, platform='qdrone_payload', domain_id=TEST_DOMAIN_ID, **kwargs):
+    summary = run_flight(tmp_path / scenario, platform, scenario, REAL_TIME_FACTOR, domain_id=domain_id,
                          progress=False, lockstep=True, wall_timeout_s=900.0, **kwargs)
     data = read_bag(summary['bag'])
     # The recorder lost nothing it was sent (messages sent before it matched a writer are not "sent to it").
@@ -49,8 +53,49 @@ def node_summary(tmp_path, scenario, node, key):
     return ast.literal_eval(text[:text.index('}') + 1])
 
 
-def test_handover_flight_releases_once_within_500_ms(tmp_path):
-    summary, data, tl = fly(tmp_path, 'demo_handover')
+def unplug_servo(group, node):
+    return group.stop('ax12_sim')
+
+
+def stop_detector(group, node):
+    return group.stop('detector_node')
+
+
+def start_detector(group, node):
+    return group.restart('detector_node').pid
+
+
+# The module's flights, flown two at a time (test/flight_pool.py) in this order, one per test below (the payload
+# identification flight serves two): name -> (scenario, run_flight keyword arguments).
+FLIGHTS = {
+    'handover': ('demo_handover', {'end_s': HANDOVER_END_S}),
+    'disturbances': ('disturbances', {'end_s': 13.0}),   # the last touch (a twist) ends at 12 s; the scenario 14 s
+    'servo_unplugged': ('demo_handover', {'actions': [(6.0, unplug_servo)]}),
+    'detector_restart': ('demo_handover', {'actions': [(1.0, stop_detector), (2.0, start_detector)],
+                                           'end_s': HANDOVER_END_S}),
+    'outages': ('demo_handover', {'overrides': {'sim_node': {'imu_outage_s': [5.5, 6.5],
+                                                             'mocap_outage_s': [6.8, 7.8]}},
+                                  'end_s': HANDOVER_END_S}),
+}
+
+
+@pytest.fixture(scope='module')
+def flights(tmp_path_factory):
+    """``flights(name) -> (flight folder, summary, data, timeline)``, each flight on a domain of its own."""
+    pool = FlightPool()
+
+    def add(name, scenario, kwargs):
+        out = tmp_path_factory.mktemp(name)
+        pool.add(name, lambda domain: (out, *fly(out, scenario, domain_id=domain, **kwargs)))
+    add('payload_sysid', *payload_sysid_args())
+    for name, (scenario, kwargs) in FLIGHTS.items():
+        add(name, scenario, kwargs)
+    yield pool.result
+    pool.close()
+
+
+def test_handover_flight_releases_once_within_500_ms(flights):
+    _, summary, data, tl = flights('handover')
     ok, why = handover_verdict(tl, max_latency_s=0.5)
     assert ok, f'{why}\n{summary["timeline"]}'
     assert len(tl.releases_s) == 1
@@ -59,8 +104,8 @@ def test_handover_flight_releases_once_within_500_ms(tmp_path):
     assert tl.releases_s[0] > twist.end_s
 
 
-def test_wind_twist_push_tap_never_release(tmp_path):
-    summary, data, tl = fly(tmp_path, 'disturbances')
+def test_wind_twist_push_tap_never_release(flights):
+    _, summary, data, tl = flights('disturbances')
     assert tl.releases_s == [], summary['timeline']
     assert not [c for _, c in tl.confirmed if c == Interaction.PULL], summary['timeline']
     states = np.asarray(data['gripper/state']['state'])
@@ -69,11 +114,8 @@ def test_wind_twist_push_tap_never_release(tmp_path):
     assert set(states[carrying[0]:].tolist()) == {0}, 'once carrying, the gripper stays CARRYING throughout'
 
 
-def test_servo_port_disappears_is_a_fault_and_never_releases(tmp_path):
-    def unplug_servo(group, node):
-        return group.stop('ax12_sim')
-
-    summary, data, tl = fly(tmp_path, 'demo_handover', actions=[(6.0, unplug_servo)])
+def test_servo_port_disappears_is_a_fault_and_never_releases(flights):
+    _, summary, data, tl = flights('servo_unplugged')
     assert tl.releases_s == [], summary['timeline']
     gs = data['gripper/state']
     states = np.asarray(gs['state'])
@@ -84,14 +126,8 @@ def test_servo_port_disappears_is_a_fault_and_never_releases(tmp_path):
     assert [c for t, c in tl.confirmed if c == Interaction.PULL and t > 8.5], summary['timeline']
 
 
-def test_detector_restart_mid_flight_recovers(tmp_path):
-    def stop_detector(group, node):
-        return group.stop('detector_node')
-
-    def start_detector(group, node):
-        return group.restart('detector_node').pid
-
-    summary, data, tl = fly(tmp_path, 'demo_handover', actions=[(1.0, stop_detector), (2.0, start_detector)])
+def test_detector_restart_mid_flight_recovers(flights):
+    _, summary, data, tl = flights('detector_restart')
     det = data['detection']
     # Sim time holds at 1.0 s while the detector is stopped and at 2.0 s until the restarted one is connected:
     # the detections end with the step at 1.00 s and start again with the first step after 2.00 s.
@@ -109,9 +145,8 @@ def test_detector_restart_mid_flight_recovers(tmp_path):
     assert ok, f'{why}\n{summary["timeline"]}'
 
 
-def test_imu_stops_and_mocap_drops_out_then_recovers(tmp_path):
-    overrides = {'sim_node': {'imu_outage_s': [5.5, 6.5], 'mocap_outage_s': [6.8, 7.8]}}
-    summary, data, tl = fly(tmp_path, 'demo_handover', overrides=overrides)
+def test_imu_stops_and_mocap_drops_out_then_recovers(flights):
+    out, summary, data, tl = flights('outages')
     det = data['detection']
     # The feature node closes steps with the last state until it is max_state_age_s old, then none until the IMU
     # is back at 6.5 s.
@@ -123,7 +158,7 @@ def test_imu_stops_and_mocap_drops_out_then_recovers(tmp_path):
     assert ok, f'after both outages the pull still hands over: {why}\n{summary["timeline"]}'
     # The estimator handled both faults, as its summary's event counters say: the 1 s IMU gap, and the mocap
     # timeout 0.1 s into the mocap outage (its start-up line names 'mocap' too, so the counters, not the text).
-    events = node_summary(tmp_path, 'demo_handover', 'estimator_node', 'events: ')
+    events = node_summary(out, 'demo_handover', 'estimator_node', 'events: ')
     assert events['imu_gap'] == 1 and events['mocap_timeout'] >= 1, events
 
 
@@ -133,22 +168,31 @@ TABLE2_PAYLOAD_G = 0.7913
 PAYLOAD_LINEAR = {'k_eq': 0.2337, 't1_s': 0.5794}   # the profile's z channel linearised at hover (= Table 2)
 
 
-@pytest.fixture(scope='module')
-def payload_sysid_flight(tmp_path_factory):
+def payload_sysid_args():
     """qdrone_payload carrying the cup: sysid_node runs MRFT in the flight (the relay on the vehicle), sets G on
     feature_node through its parameter service; a 4 N pull follows at 17 s. One flight for the two tests below
-    (the identification, and the hand-over on the pull)."""
+    (the identification, and the hand-over on the pull). ``(scenario, run_flight keyword arguments)``; the
+    sysid/start replies are in ``PAYLOAD_REPLIES``."""
     from hdi_detector.testing.flight_actions import start_action
 
-    tmp_path = tmp_path_factory.mktemp('payload_sysid')
-    replies = []
-    summary, data, tl = fly(tmp_path, 'payload_sysid_pull', extra_nodes=('sysid_node',),
-                            overrides={'sysid_node': {'measurement': 'mocap', 'platform_kp': 40.0,
-                                                      'platform_kd': 18.0, 'services_locked': False},
-                                       # the vehicle config locks G; an identification flight unlocks it
-                                       'feature_node': {'parameters_locked': False}},
-                            actions=[(t, start_action(replies)) for t in (1.5, 2.0, 2.5, 3.0)])
-    return tmp_path, replies, summary, data, tl
+    return 'payload_sysid_pull', {
+        'extra_nodes': ('sysid_node',),
+        'overrides': {'sysid_node': {'measurement': 'mocap', 'platform_kp': 40.0, 'platform_kd': 18.0,
+                                     'services_locked': False},
+                      # the vehicle config locks G; an identification flight unlocks it
+                      'feature_node': {'parameters_locked': False}},
+        'actions': [(t, start_action(PAYLOAD_REPLIES)) for t in (1.5, 2.0, 2.5, 3.0)],
+        'end_s': 19.0}   # the pull is 17 to 18.5 s (the scenario runs 21 s)
+
+
+PAYLOAD_REPLIES: list = []
+
+
+@pytest.fixture(scope='module')
+def payload_sysid_flight(flights):
+    """``(flight folder, sysid/start replies, summary, data, timeline)`` of the payload identification flight."""
+    out, summary, data, tl = flights('payload_sysid')
+    return out, PAYLOAD_REPLIES, summary, data, tl
 
 
 def test_payload_identified_in_flight_sets_g(payload_sysid_flight):
