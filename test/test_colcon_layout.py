@@ -85,7 +85,9 @@ def test_installed_executable_runs_from_colcon_install(colcon_install: Path, tmp
     executor.add_node(node)
     exe = colcon_install / 'hdi_detector' / 'lib' / 'hdi_detector' / 'bag_player'
     proc = subprocess.Popen([str(exe), '--ros-args', '-p', f'bag:={bag}', '-p', 'rate:=5.0',
-                             '-p', 'start_delay_s:=1.5'], env=env, cwd=tmp_path, stdout=subprocess.PIPE,
+                             '-p', 'start_delay_s:=1.5',
+                             # Not a fixed delay alone: under load discovery took longer than 1.5 s (none received).
+                             '-p', "wait_for_subscribers:=['detection']"], env=env, cwd=tmp_path, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
     try:
         deadline = time.monotonic() + 30

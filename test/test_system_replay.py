@@ -33,10 +33,12 @@ def test_replay_eval_refuses_what_is_not_a_bag(tmp_path, capsys):
     assert find_bags([str(BAGS)])  # the shipped sample bags are found recursively
 
 
-@pytest.mark.xfail(strict=False, reason='intermittent, open (issue 17): a best-effort sample of the first lock-step '
-                   'batch is sometimes never consumed (failed in 1 of 2 full-suite runs on 18 Dec on a private domain, 1 of 2 before it; '
-                   'the bag player now resends a stalled batch after 2 s, after which it failed 1 of 4 isolated runs, '
-                   'cause not yet found)')
+@pytest.mark.xfail(strict=False, reason='intermittent, open (issue 17): the sensor streams are best effort and DDS '
+                   'drops a sample now and then; a lost sample the live chain needs is sent again (lockstep.Resender, '
+                   'no stall), but one that arrives after the step it belongs to (or a lost middle '
+                   'sample) changes the live computation. 18 Dec: passed 3 of 3 alone (load 7 to 11) and 5 of 6 under '
+                   '/tmp/stress.sh 2 (the failure\'s output not kept); the fix is reliable sensor QoS in lock-step on '
+                   'both sides (the estimator and feature nodes\' subscriptions)')
 @pytest.mark.slow
 def test_live_detections_equal_offline_on_the_same_bag(tmp_path, private_domain):
     """The bag played lock-step into the live estimator, feature and detector nodes (each batch consumed before
