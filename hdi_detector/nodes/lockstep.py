@@ -45,6 +45,7 @@ from hdi_detector.rosio.stamps import msg_stamp_ns
 ACK_TOPIC = '/lockstep/ack'
 RESUME_TOPIC = '/lockstep/resume'
 PAUSED_TOPIC = '/lockstep/paused'   # sim_node: the instant it holds at, once the step before it is consumed
+LEFT_TOPIC = '/lockstep/left'   # std_msgs/String: a harness stopped this participant (no wait for the graph to see it)
 CLOCK_TOPIC = '/clock'
 PARAM = 'lockstep'
 REANNOUNCE_S = 1.0
@@ -52,7 +53,7 @@ STEP_S = 0.01        # default sim/bag time per batch: the feature step (100 Hz)
 TIMEOUT_S = 20.0     # default wall time a batch may wait for the participants (sim_node, bag_player)
 RESEND_AFTER_S = 1.0  # wall time a batch waits before its producer sends the lacking best-effort samples again
 # Not data-flow links of the lock-step: infrastructure topics every node has.
-_IGNORED_TOPICS = frozenset({'/rosout', '/parameter_events', '/clock', ACK_TOPIC, RESUME_TOPIC, PAUSED_TOPIC})
+_IGNORED_TOPICS = frozenset({'/rosout', '/parameter_events', CLOCK_TOPIC, ACK_TOPIC, RESUME_TOPIC, PAUSED_TOPIC, LEFT_TOPIC})
 
 
 @dataclass
@@ -447,10 +448,10 @@ def ack_qos(reader: bool = False) -> Any:
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
-def resume_qos() -> Any:
+def resume_qos(depth: int = 1) -> Any:
     """Reliable, transient local: the last resume reaches a sim_node that matched after it was sent."""
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-    return QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    return QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def own_endpoints(node: Any) -> dict[str, tuple[int, int]]:

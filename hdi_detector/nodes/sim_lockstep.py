@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import time
 
-from std_msgs.msg import Float64
+from std_msgs.msg import Float64, String
 
 from hdi_detector.nodes import lockstep
 from hdi_detector.nodes.sim_params import SimNodeParams
@@ -41,6 +41,8 @@ class LockstepStepping:
                                                      lockstep.ack_qos(reader=True))
             self.create_subscription(Float64, lockstep.RESUME_TOPIC, self._on_resume, lockstep.resume_qos())
             self._pub_paused = self.create_publisher(Float64, lockstep.PAUSED_TOPIC, lockstep.resume_qos())
+            # A harness that stopped a participant says so: DDS discovery once took over 20 s to show it gone.
+            self.create_subscription(String, lockstep.LEFT_TOPIC, self._on_left, lockstep.resume_qos(depth=20))
 
         # Lock-step state: the batch waiting to be consumed (wall time it was published), pauses, statistics.
         self._ls_started = False
@@ -89,6 +91,13 @@ class LockstepStepping:
             if not known:
                 self.get_logger().info(f'lock-step participant {ack.node} ({ack.incarnation}) at '
                                        f't={self.sim.t_s:.3f} s')
+
+    def _on_left(self, msg: String) -> None:
+        for name in self._barrier.forget([msg.data]):
+            self._ls_joining = True
+            self.lockstep_left.append(name)
+            self.get_logger().info(f'lock-step participant {name} stopped at t={self.sim.t_s:.3f} s')
+        self._advance()
 
     def _on_resume(self, msg: Float64) -> None:
         if msg.data > self._ls_resumed_to:

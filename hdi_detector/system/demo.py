@@ -21,7 +21,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
-from std_msgs.msg import Float64
+from std_msgs.msg import Float64, String
 
 from hdi_detector import cli
 from hdi_detector.rosio.bag import read_bag
@@ -107,6 +107,7 @@ def run_flight(out_dir: Path, platform: str, scenario: str, real_time_factor: fl
         node.create_subscription(ls.ack_type(), ls.ACK_TOPIC,
                                  lambda m: acks.__setitem__(m.name.lstrip('/'), ls.ack_from_msg(m)), ls.ack_qos(True))
         resume = node.create_publisher(Float64, ls.RESUME_TOPIC, ls.resume_qos())
+        left = node.create_publisher(String, ls.LEFT_TOPIC, ls.resume_qos(depth=20))
         node.create_subscription(Float64, ls.PAUSED_TOPIC, lambda m: sim_time.update(paused=m.data), ls.resume_qos())
 
     def announced(names) -> bool:
@@ -179,6 +180,9 @@ def run_flight(out_dir: Path, platform: str, scenario: str, real_time_factor: fl
                 acted, fn = pending.pop(0)
                 summary['actions'].append((sim_time['paused' if lockstep else 't'], getattr(fn, '__name__', str(fn)),
                                            fn(group, node)))
+                for name in set(group.dead()) - stopped_on_purpose:
+                    if lockstep and name in participants:   # sim_node stops waiting for it at once
+                        left.publish(String(data='/' + name))
                 stopped_on_purpose |= set(group.dead())
             if lockstep and acted is not None:   # sim time holds here until the actions have taken effect
                 settle_action()
