@@ -319,6 +319,9 @@ def main(argv: list[str] | None = None) -> int:
     msgs = summary['messages']
     print(f'  recorder: {sum(r["received"] for r in msgs["per_topic"].values())} messages received of '
           f'{sum(r["published"] for r in msgs["per_topic"].values())} published, {msgs["lost"]} lost'
+          + (f' ({early} published before the recorder matched)'
+             if (early := sum(min(max(r['published'] - r['received'], 0), r.get('before_match', 0))
+                              for r in msgs['per_topic'].values())) else '')
           + ''.join(f'\n    {t}: {r["received"]}/{r["published"]}' for t, r in msgs['per_topic'].items() if r['lost']))
     return 0 if summary['ok'] else 1
 
