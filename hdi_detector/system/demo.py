@@ -317,11 +317,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f'  flew {summary["sim_s"]:.1f} s of sim time in {summary["wall_s"]:.1f} s wall time'
           f'{" (lock-step)" if args.lockstep else ""}')
     msgs = summary['messages']
+    # What message_accounting did not call lost of a shortfall was sent before the recorder matched.
+    early = sum(r['published'] - r['received'] - r['lost'] for r in msgs['per_topic'].values())
     print(f'  recorder: {sum(r["received"] for r in msgs["per_topic"].values())} messages received of '
           f'{sum(r["published"] for r in msgs["per_topic"].values())} published, {msgs["lost"]} lost'
-          + (f' ({early} published before the recorder matched)'
-             if (early := sum(min(max(r['published'] - r['received'], 0), r.get('before_match', 0))
-                              for r in msgs['per_topic'].values())) else '')
+          + (f' ({early} published before the recorder matched)' if early else '')
           + ''.join(f'\n    {t}: {r["received"]}/{r["published"]}' for t, r in msgs['per_topic'].items() if r['lost']))
     return 0 if summary['ok'] else 1
 
